@@ -1,0 +1,7 @@
+"""Physical constants, in SI units. Nothing else in the project writes these numbers."""
+
+G0 = 9.80665
+"""Standard gravity, m/s^2."""
+
+DEG = 0.017453292519943295
+"""One degree in radians."""

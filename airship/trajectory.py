@@ -1,0 +1,49 @@
+"""Reference trajectories the guidance follows (paper eq. 66)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Helix:
+    """The paper's helix, eq. (66), NED.
+
+    xi_r_dot = [V_h cos(2 pi t / T), V_h sin(2 pi t / T), -V_z], xi_r(0) = ``start``; a
+    negative ``period`` turns left. Radius V_h T / (2 pi).
+    """
+
+    start: tuple[float, float, float] = (40.0, -50.0, -19960.0)
+    v_h: float = 20.0
+    v_z: float = 1.0
+    period: float = 300.0
+
+    def __post_init__(self):
+        for name in ("v_h", "v_z", "period"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"helix {name} must be finite")
+        if self.v_h <= 0.0 or self.period == 0.0:
+            raise ValueError("helix needs V_h > 0 and a non-zero period")
+
+    @property
+    def omega(self) -> float:
+        """Turn rate 2 pi / T, rad/s."""
+        return 2.0 * math.pi / self.period
+
+    @property
+    def radius(self) -> float:
+        """Turn radius V_h T / (2 pi), m."""
+        return self.v_h / abs(self.omega)
+
+    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position (m), velocity (m/s) and acceleration (m/s^2) in NED at time t."""
+        w, vh = self.omega, self.v_h
+        c, s = math.cos(w * t), math.sin(w * t)
+        p = np.array([self.start[0] + vh * s / w, self.start[1] + vh * (1.0 - c) / w,
+                      self.start[2] - self.v_z * t])
+        v = np.array([vh * c, vh * s, -self.v_z])
+        a = np.array([-vh * w * s, vh * w * c, 0.0])
+        return p, v, a

@@ -1,0 +1,1 @@
+"""Autopilot core: guidance, observers, control, allocation."""

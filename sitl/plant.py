@@ -1,0 +1,234 @@
+"""The simulated airship: right-hand side, actuators and fixed-step RK4 (spec sections 4-5).
+
+:func:`derivatives` is the one pure right-hand side ``x_dot = f(t, x, act, ...)`` (no clock,
+no RNG, no I/O); :func:`rk4_step` integrates it with the actuators held over the step;
+:func:`actuator_step` applies position, rate and thrust limits (and the optional lag) to a
+command; :func:`simulate` flies a command sequence inside compiled code. :class:`Plant` is the
+thin object the SITL server and the in-process harness drive.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from airship import dynamics as D
+from airship import frames
+from airship import state as S
+from airship import vehicle as V
+from airship.vehicle import VehicleProfile
+from sitl import environment as E
+from sitl.environment import Environment
+
+
+@njit(cache=True)
+def derivatives(t, x, act, P, Minv, env, turb, gust_on):
+    """x_dot of the plant (14,): paper eqs. (1), (5), (12) with the environment of spec 6.
+
+    ``gust_on`` says whether the gust has started; it is an event at a step boundary (see
+    :func:`gust_started`), held over a step like the actuators, so that no RK4 stage straddles
+    the start.
+    """
+    vw, dvdx, dvdt = E.wind(x[S.X_AIR], env, turb, t, gust_on)
+    r = frames.rotation(x[3:7])
+    vwb = frames.to_body(r, vw)
+    ur, vr, wr = x[7] - vwb[0], x[8] - vwb[1], x[9] - vwb[2]
+    va = math.sqrt(ur * ur + vr * vr + wr * wr)
+    # Air distance grows once the gust has started (eq. 68's x_d).
+    xair_dot = va if gust_on else 0.0
+    aw = np.empty(3)
+    for i in range(3):
+        aw[i] = dvdx[i] * xair_dot + dvdt[i]
+    force, fa, _, alpha = D.body_forces(x, act, vw, aw, P)
+    if env[E.E_UNCERTAIN] > 0.0:
+        # Paper eq. (67): the plant's hull aerodynamics differ from the model's.
+        kxy, kz, kmom = 1.3 + 0.5 * alpha, 1.3 - 0.5 * alpha, 0.7 - 0.5 * alpha
+        force[0] += (kxy - 1.0) * fa[0]
+        force[1] += (kxy - 1.0) * fa[1]
+        force[2] += (kz - 1.0) * fa[2]
+        force[3] += (kmom - 1.0) * fa[3]
+        force[4] += (kmom - 1.0) * fa[4]
+        force[5] += (kmom - 1.0) * fa[5]
+    xd = np.empty(S.N_STATE)
+    for i in range(6):
+        acc = env[E.E_F0 + i]
+        for j in range(6):
+            acc += Minv[i, j] * force[j]
+        xd[7 + i] = acc
+    pn = frames.to_ned(r, x[7:10])
+    xd[0], xd[1], xd[2] = pn[0], pn[1], pn[2]
+    q0, q1, q2, q3 = x[3], x[4], x[5], x[6]
+    p, q, rr = x[10], x[11], x[12]
+    xd[3] = 0.5 * (-q1 * p - q2 * q - q3 * rr)
+    xd[4] = 0.5 * (q0 * p + q2 * rr - q3 * q)
+    xd[5] = 0.5 * (q0 * q - q1 * rr + q3 * p)
+    xd[6] = 0.5 * (q0 * rr + q1 * q - q2 * p)
+    xd[S.X_AIR] = xair_dot
+    return xd
+
+
+@njit(cache=True)
+def gust_started(t, env):
+    """Whether the gust is running for a step that starts at time t."""
+    return env[E.E_GUST_ON] > 0.0 and t >= env[E.E_GUST_T0]
+
+
+@njit(cache=True)
+def rk4_step(t, x, act, dt, P, Minv, env, turb):
+    """One classical RK4 step of ``derivatives`` with ``act`` held; renormalises q."""
+    g = gust_started(t, env)
+    k1 = derivatives(t, x, act, P, Minv, env, turb, g)
+    k2 = derivatives(t + 0.5 * dt, x + 0.5 * dt * k1, act, P, Minv, env, turb, g)
+    k3 = derivatives(t + 0.5 * dt, x + 0.5 * dt * k2, act, P, Minv, env, turb, g)
+    k4 = derivatives(t + dt, x + dt * k3, act, P, Minv, env, turb, g)
+    xn = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    nq = math.sqrt(xn[3] ** 2 + xn[4] ** 2 + xn[5] ** 2 + xn[6] ** 2)
+    for i in range(3, 7):
+        xn[i] /= nq
+    return xn
+
+
+@njit(cache=True)
+def _clip(a, lo, hi):
+    return lo if a < lo else (hi if a > hi else a)
+
+
+@njit(cache=True)
+def actuator_step(act, cmd, dt, P):
+    """Actuator positions after ``dt`` under command ``cmd`` (both physical, ``A_*``).
+
+    Thrusts and tilt follow their command inside the profile's box limits (without
+    differential thrust both propellers get the mean of the two commands); surfaces go
+    through the optional first-order lag, then the rate limit, then the position limit. A
+    non-finite command component holds that actuator where it is.
+    """
+    out = np.empty(D.N_ACT)
+    c = np.empty(D.N_ACT)
+    for i in range(D.N_ACT):
+        c[i] = cmd[i] if math.isfinite(cmd[i]) else act[i]
+    if P[V.I_DIFF_THRUST] == 0.0:
+        c[D.A_TP] = c[D.A_TS] = 0.5 * (c[D.A_TP] + c[D.A_TS])
+    out[D.A_TP] = _clip(c[D.A_TP], P[V.I_THRUST_MIN], P[V.I_THRUST_MAX])
+    out[D.A_TS] = _clip(c[D.A_TS], P[V.I_THRUST_MIN], P[V.I_THRUST_MAX])
+    out[D.A_MU] = _clip(c[D.A_MU], -P[V.I_TILT_MAX], P[V.I_TILT_MAX])
+    lim, rate, tau = P[V.I_SURF_MAX], P[V.I_SURF_RATE] * dt, P[V.I_SURF_TAU]
+    gain = 1.0 - math.exp(-dt / tau) if tau > 0.0 else 1.0
+    for i in range(D.A_EL, D.N_ACT):
+        target = _clip(c[i], -lim, lim)
+        step = _clip(gain * (target - act[i]), -rate, rate)
+        out[i] = _clip(act[i] + step, -lim, lim)
+    return out
+
+
+@njit(cache=True)
+def simulate(t0, step0, x0, act0, cmds, dt, P, Minv, env, turb, record_every):
+    """Fly ``cmds`` (n, 7), one command per step, inside compiled code.
+
+    Step k starts at t0 + k dt (k from ``step0``), as in :class:`Plant`, so a flight split
+    between calls, or flown step by step, is the same to the bit.
+
+    Returns ``(times, states, acts, x, act)``: the record every ``record_every`` steps (the
+    initial state first) and the final state and actuator positions.
+    """
+    n = cmds.shape[0]
+    n_rec = n // record_every + 1
+    times = np.empty(n_rec)
+    states = np.empty((n_rec, S.N_STATE))
+    acts = np.empty((n_rec, D.N_ACT))
+    x, act = x0.copy(), act0.copy()
+    times[0], states[0], acts[0] = t0 + step0 * dt, x, act
+    k = 1
+    for i in range(n):
+        t = t0 + (step0 + i) * dt
+        act = actuator_step(act, cmds[i], dt, P)
+        x = rk4_step(t, x, act, dt, P, Minv, env, turb)
+        if (i + 1) % record_every == 0:
+            times[k] = t0 + (step0 + i + 1) * dt
+            states[k] = x
+            acts[k] = act
+            k += 1
+    return times, states, acts, x, act
+
+
+class Plant:
+    """One simulated airship: state, actuators, environment and simulated time.
+
+    Parameters
+    ----------
+    profile : VehicleProfile
+        The vehicle (paper Table 1 and the spec's profiles).
+    env : Environment
+        Disturbance, uncertainty and wind.
+    x0 : ndarray, shape (14,)
+        Initial state (:mod:`airship.state` layout).
+    act0 : ndarray, shape (7,), optional
+        Initial actuator positions (default: all zero).
+    dt : float
+        Integration step, s (default 0.01: 100 Hz).
+    """
+
+    def __init__(self, profile: VehicleProfile, env: Environment, x0, act0=None,
+                 dt: float = 0.01, t0: float = 0.0):
+        if not (dt > 0.0 and math.isfinite(dt)):
+            raise ValueError(f"integration step must be a positive time, got {dt!r}")
+        self.profile = profile
+        self.env = env
+        self.dt = float(dt)
+        self.P = V.pack(profile)
+        self.M = D.mass_matrix(profile)
+        self.Minv = np.linalg.inv(self.M)
+        self.E, self.turb = env.pack()
+        self.x = np.array(x0, dtype=np.float64)
+        if self.x.shape != (S.N_STATE,):
+            raise ValueError(f"initial state must have shape ({S.N_STATE},)")
+        self.act = np.zeros(D.N_ACT) if act0 is None else np.array(act0, dtype=np.float64)
+        self.t0 = float(t0)
+        self.steps = 0
+
+    @property
+    def t(self) -> float:
+        """Simulated time, s (counted in steps, so it never drifts)."""
+        return self.t0 + self.steps * self.dt
+
+    def step(self, cmd) -> np.ndarray:
+        """Apply ``cmd`` (7,) through the actuators and advance one step; returns the state."""
+        cmd = np.asarray(cmd, dtype=np.float64)
+        self.act = actuator_step(self.act, cmd, self.dt, self.P)
+        self.x = rk4_step(self.t, self.x, self.act, self.dt, self.P, self.Minv, self.E,
+                          self.turb)
+        self.steps += 1
+        return self.x
+
+    def run(self, cmds, record_every: int = 1):
+        """Fly ``cmds`` (n, 7), one command per step; returns ``(times, states, acts)``."""
+        cmds = np.ascontiguousarray(np.atleast_2d(np.asarray(cmds, dtype=np.float64)))
+        if cmds.shape[1] != D.N_ACT:
+            raise ValueError(f"commands must have {D.N_ACT} columns, got {cmds.shape[1]}")
+        if record_every < 1:
+            raise ValueError("record_every must be at least 1")
+        times, states, acts, self.x, self.act = simulate(
+            self.t0, self.steps, self.x, self.act, cmds, self.dt, self.P, self.Minv, self.E, self.turb,
+            int(record_every))
+        self.steps += cmds.shape[0]
+        return times, states, acts
+
+    def wind(self) -> np.ndarray:
+        """True wind at the current time and place, NED (m/s)."""
+        vw, _, _ = E.wind(self.x[S.X_AIR], self.E, self.turb, self.t,
+                          gust_started(self.t, self.E))
+        return vw
+
+    def air_data(self) -> tuple[float, float, float]:
+        """True airspeed (m/s), angle of attack and sideslip (rad)."""
+        r = frames.rotation(self.x[3:7])
+        vwb = frames.to_body(r, self.wind())
+        va, _, alpha, beta = D.air_data(self.x[7] - vwb[0], self.x[8] - vwb[1],
+                                        self.x[9] - vwb[2], self.P)
+        return va, alpha, beta
+
+    def derivatives(self) -> np.ndarray:
+        """x_dot at the current state and actuator positions."""
+        return derivatives(self.t, self.x, self.act, self.P, self.Minv, self.E, self.turb,
+                           gust_started(self.t, self.E))
