@@ -194,9 +194,9 @@ def control_matrix(qbar: float, profile: VehicleProfile) -> np.ndarray:
 def body_forces(x, act, vw_n, aw_n, P):
     """Sum of all modelled terms of eq. (5) at state ``x`` with wind ``vw_n``, ``aw_n`` (NED).
 
-    Returns ``(F, fa, va, alpha)``: the total generalised force (6,), the aerodynamic part alone
-    (6-tuple, so that the plant can scale it, Scenario II), the airspeed (m/s) and the angle of
-    attack (rad).
+    Returns ``(F, fa, va, alpha)``: the total generalised force and the aerodynamic part alone
+    (6-tuples; the plant scales the latter in Scenario II), the airspeed (m/s) and the angle
+    of attack (rad).
     """
     r = frames.rotation(x[3:7])
     u, v, w = x[7], x[8], x[9]
@@ -208,11 +208,9 @@ def body_forces(x, act, vw_n, aw_n, P):
     va, qbar, alpha, _ = air_data(ur, vr, wr, P)
     fk = f_kinetic(u, v, w, p, q, rr, P)
     fg = f_gravity(r[6], r[7], r[8], P)
-    fw = f_wind(x[7:10], x[10:13], vwb, awb, P)
+    fw = f_wind((u, v, w), (p, q, rr), vwb, awb, P)
     fc = f_control(act, qbar, P)
-    out = np.empty(6)
-    for i in range(6):
-        out[i] = fk[i] + fg[i] + fc[i] + fa[i]
-    for i in range(3):
-        out[i] += fw[i]
-    return out, fa, va, alpha
+    total = (fk[0] + fg[0] + fc[0] + fa[0] + fw[0], fk[1] + fg[1] + fc[1] + fa[1] + fw[1],
+             fk[2] + fg[2] + fc[2] + fa[2] + fw[2], fk[3] + fg[3] + fc[3] + fa[3],
+             fk[4] + fg[4] + fc[4] + fa[4], fk[5] + fg[5] + fc[5] + fa[5])
+    return total, fa, va, alpha

@@ -148,26 +148,36 @@ def gust_profile(xd, h, u_ds):
 def wind(x_air, E, turb, t, gust_on):
     """Wind in NED at air distance x_air since the gust start and time t.
 
-    Returns ``(v_w, dv_w_dx, dv_w_dt)``: the wind (m/s), its gradient along the air distance
-    (1/s per m/s, the gust) and its explicit time derivative (m/s^2, the turbulence); the wind's
-    acceleration is dv_w_dx * d(x_air)/dt + dv_w_dt.
+    Returns ``(v_w, dv_w_dx, dv_w_dt)`` as 3-tuples: the wind (m/s), its gradient along the
+    air distance (1/s, the gust) and its explicit time derivative (m/s^2, the turbulence); the
+    wind's acceleration is dv_w_dx * d(x_air)/dt + dv_w_dt.
     """
-    vw = np.array([E[E_WIND_N], E[E_WIND_E], E[E_WIND_D]])
-    dvdx = np.zeros(3)
-    dvdt = np.zeros(3)
+    vn, ve, vd = E[E_WIND_N], E[E_WIND_E], E[E_WIND_D]
+    gn = ge = gd = 0.0
     if gust_on and E[E_GUST_ON] > 0.0:
         h = E[E_GUST_H]
         leg = int(x_air // (2.0 * h))
         if 0 <= leg < 3:
             g, dg = gust_profile(x_air - 2.0 * h * leg, h, E[E_GUST_UDS])
-            vw[leg] += g
-            dvdx[leg] = dg
+            if leg == 0:
+                vn, gn = vn + g, dg
+            elif leg == 1:
+                ve, ge = ve + g, dg
+            else:
+                vd, gd = vd + g, dg
+    tn = te = td = 0.0
     for k in range(turb.shape[0]):
-        axis = int(turb[k, 0])
         amp, om, ph = turb[k, 1], turb[k, 2], turb[k, 3]
-        vw[axis] += amp * math.sin(om * t + ph)
-        dvdt[axis] += amp * om * math.cos(om * t + ph)
-    return vw, dvdx, dvdt
+        arg = om * t + ph
+        v, a = amp * math.sin(arg), amp * om * math.cos(arg)
+        axis = int(turb[k, 0])
+        if axis == 0:
+            vn, tn = vn + v, tn + a
+        elif axis == 1:
+            ve, te = ve + v, te + a
+        else:
+            vd, td = vd + v, td + a
+    return (vn, ve, vd), (gn, ge, gd), (tn, te, td)
 
 
 def uncertainty_factors(alpha: float) -> np.ndarray:

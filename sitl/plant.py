@@ -24,8 +24,8 @@ from sitl.environment import Environment
 
 
 @njit(cache=True)
-def derivatives(t, x, act, P, Minv, env, turb, gust_on):
-    """x_dot of the plant (14,): paper eqs. (1), (5), (12) with the environment of spec 6.
+def derivatives_into(out, t, x, act, P, Minv, env, turb, gust_on):
+    """Write x_dot (14,) into ``out``: paper eqs. (1), (5), (12) with the environment of spec 6.
 
     ``gust_on`` says whether the gust has started; it is an event at a step boundary (see
     :func:`gust_started`), held over a step like the actuators, so that no RK4 stage straddles
@@ -37,36 +37,39 @@ def derivatives(t, x, act, P, Minv, env, turb, gust_on):
     ur, vr, wr = x[7] - vwb[0], x[8] - vwb[1], x[9] - vwb[2]
     va = math.sqrt(ur * ur + vr * vr + wr * wr)
     # Air distance grows once the gust has started (eq. 68's x_d).
-    xair_dot = va if gust_on else 0.0
-    aw = np.empty(3)
-    for i in range(3):
-        aw[i] = dvdx[i] * xair_dot + dvdt[i]
+    xa = va if gust_on else 0.0
+    aw = (dvdx[0] * xa + dvdt[0], dvdx[1] * xa + dvdt[1], dvdx[2] * xa + dvdt[2])
     force, fa, _, alpha = D.body_forces(x, act, vw, aw, P)
+    f0, f1, f2, f3, f4, f5 = force
     if env[E.E_UNCERTAIN] > 0.0:
         # Paper eq. (67): the plant's hull aerodynamics differ from the model's.
-        kxy, kz, kmom = 1.3 + 0.5 * alpha, 1.3 - 0.5 * alpha, 0.7 - 0.5 * alpha
-        force[0] += (kxy - 1.0) * fa[0]
-        force[1] += (kxy - 1.0) * fa[1]
-        force[2] += (kz - 1.0) * fa[2]
-        force[3] += (kmom - 1.0) * fa[3]
-        force[4] += (kmom - 1.0) * fa[4]
-        force[5] += (kmom - 1.0) * fa[5]
-    xd = np.empty(S.N_STATE)
+        kxy, kz, kmom = 0.3 + 0.5 * alpha, 0.3 - 0.5 * alpha, -0.3 - 0.5 * alpha
+        f0 += kxy * fa[0]
+        f1 += kxy * fa[1]
+        f2 += kz * fa[2]
+        f3 += kmom * fa[3]
+        f4 += kmom * fa[4]
+        f5 += kmom * fa[5]
     for i in range(6):
-        acc = env[E.E_F0 + i]
-        for j in range(6):
-            acc += Minv[i, j] * force[j]
-        xd[7 + i] = acc
-    pn = frames.to_ned(r, x[7:10])
-    xd[0], xd[1], xd[2] = pn[0], pn[1], pn[2]
+        out[7 + i] = env[E.E_F0 + i] + (Minv[i, 0] * f0 + Minv[i, 1] * f1 + Minv[i, 2] * f2
+                                        + Minv[i, 3] * f3 + Minv[i, 4] * f4 + Minv[i, 5] * f5)
+    pn = frames.to_ned(r, (x[7], x[8], x[9]))
+    out[0], out[1], out[2] = pn[0], pn[1], pn[2]
     q0, q1, q2, q3 = x[3], x[4], x[5], x[6]
     p, q, rr = x[10], x[11], x[12]
-    xd[3] = 0.5 * (-q1 * p - q2 * q - q3 * rr)
-    xd[4] = 0.5 * (q0 * p + q2 * rr - q3 * q)
-    xd[5] = 0.5 * (q0 * q - q1 * rr + q3 * p)
-    xd[6] = 0.5 * (q0 * rr + q1 * q - q2 * p)
-    xd[S.X_AIR] = xair_dot
-    return xd
+    out[3] = 0.5 * (-q1 * p - q2 * q - q3 * rr)
+    out[4] = 0.5 * (q0 * p + q2 * rr - q3 * q)
+    out[5] = 0.5 * (q0 * q - q1 * rr + q3 * p)
+    out[6] = 0.5 * (q0 * rr + q1 * q - q2 * p)
+    out[S.X_AIR] = xa
+
+
+@njit(cache=True)
+def derivatives(t, x, act, P, Minv, env, turb, gust_on):
+    """x_dot of the plant (14,): the one pure right-hand side (see :func:`derivatives_into`)."""
+    out = np.empty(S.N_STATE)
+    derivatives_into(out, t, x, act, P, Minv, env, turb, gust_on)
+    return out
 
 
 @njit(cache=True)
@@ -76,18 +79,37 @@ def gust_started(t, env):
 
 
 @njit(cache=True)
-def rk4_step(t, x, act, dt, P, Minv, env, turb):
-    """One classical RK4 step of ``derivatives`` with ``act`` held; renormalises q."""
+def rk4_into(out, work, t, x, act, dt, P, Minv, env, turb):
+    """One classical RK4 step of the plant with ``act`` held, into ``out``; renormalises q.
+
+    ``work`` is a (5, 14) scratch array, so that a flight allocates nothing per step.
+    """
     g = gust_started(t, env)
-    k1 = derivatives(t, x, act, P, Minv, env, turb, g)
-    k2 = derivatives(t + 0.5 * dt, x + 0.5 * dt * k1, act, P, Minv, env, turb, g)
-    k3 = derivatives(t + 0.5 * dt, x + 0.5 * dt * k2, act, P, Minv, env, turb, g)
-    k4 = derivatives(t + dt, x + dt * k3, act, P, Minv, env, turb, g)
-    xn = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    nq = math.sqrt(xn[3] ** 2 + xn[4] ** 2 + xn[5] ** 2 + xn[6] ** 2)
+    k1, k2, k3, k4, xs = work[0], work[1], work[2], work[3], work[4]
+    n = x.shape[0]
+    derivatives_into(k1, t, x, act, P, Minv, env, turb, g)
+    for i in range(n):
+        xs[i] = x[i] + 0.5 * dt * k1[i]
+    derivatives_into(k2, t + 0.5 * dt, xs, act, P, Minv, env, turb, g)
+    for i in range(n):
+        xs[i] = x[i] + 0.5 * dt * k2[i]
+    derivatives_into(k3, t + 0.5 * dt, xs, act, P, Minv, env, turb, g)
+    for i in range(n):
+        xs[i] = x[i] + dt * k3[i]
+    derivatives_into(k4, t + dt, xs, act, P, Minv, env, turb, g)
+    for i in range(n):
+        out[i] = x[i] + (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    nq = math.sqrt(out[3] ** 2 + out[4] ** 2 + out[5] ** 2 + out[6] ** 2)
     for i in range(3, 7):
-        xn[i] /= nq
-    return xn
+        out[i] /= nq
+
+
+@njit(cache=True)
+def rk4_step(t, x, act, dt, P, Minv, env, turb):
+    """One RK4 step of the plant with ``act`` held (see :func:`rk4_into`); a new state."""
+    out = np.empty(S.N_STATE)
+    rk4_into(out, np.empty((5, S.N_STATE)), t, x, act, dt, P, Minv, env, turb)
+    return out
 
 
 @njit(cache=True)
@@ -138,12 +160,14 @@ def simulate(t0, step0, x0, act0, cmds, dt, P, Minv, env, turb, record_every):
     states = np.empty((n_rec, S.N_STATE))
     acts = np.empty((n_rec, D.N_ACT))
     x, act = x0.copy(), act0.copy()
+    xn, work = np.empty(S.N_STATE), np.empty((5, S.N_STATE))
     times[0], states[0], acts[0] = t0 + step0 * dt, x, act
     k = 1
     for i in range(n):
         t = t0 + (step0 + i) * dt
         act = actuator_step(act, cmds[i], dt, P)
-        x = rk4_step(t, x, act, dt, P, Minv, env, turb)
+        rk4_into(xn, work, t, x, act, dt, P, Minv, env, turb)
+        x, xn = xn, x
         if (i + 1) % record_every == 0:
             times[k] = t0 + (step0 + i + 1) * dt
             states[k] = x
@@ -218,7 +242,7 @@ class Plant:
         """True wind at the current time and place, NED (m/s)."""
         vw, _, _ = E.wind(self.x[S.X_AIR], self.E, self.turb, self.t,
                           gust_started(self.t, self.E))
-        return vw
+        return np.array(vw)
 
     def air_data(self) -> tuple[float, float, float]:
         """True airspeed (m/s), angle of attack and sideslip (rad)."""

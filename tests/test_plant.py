@@ -133,7 +133,7 @@ def test_hull_is_carried_by_accelerating_air():
     x[S.X_AIR] = 30.0  # inside the first gust leg
     for t in (0.0, 3.3, 17.0):
         xd = derivatives(t, x, np.zeros(D.N_ACT), P, Minv, e, turb, True)
-        vw, dvdx, dvdt = E.wind(x[S.X_AIR], e, turb, t, True)
+        vw, dvdx, dvdt = (np.array(a) for a in E.wind(x[S.X_AIR], e, turb, t, True))
         aw_n = dvdx * xd[S.X_AIR] + dvdt
         assert np.linalg.norm(aw_n) > 0.01
         r = frames.rotation_matrix(x[S.QUAT])
@@ -212,28 +212,32 @@ def test_surface_lag_is_first_order():
     assert act[3] == pytest.approx(0.01 * (1 - math.exp(-1.0)), rel=1e-9)
 
 
+def wind_at(x_air, e, turb, t=1.0, on=True):
+    return tuple(np.array(a) for a in E.wind(x_air, e, turb, t, on))
+
+
 def test_gust_peaks_at_h_on_each_leg_and_is_zero_outside():
     gust = Gust(start=0.0, h=150.0)
     assert gust.u_ds == pytest.approx(6.3 * (150.0 / 106.68) ** (1 / 6))
     e, turb = Environment(gust=gust).pack()
     h = gust.h
     for leg in range(3):
-        vw, _, _ = E.wind(2 * h * leg + h, e, turb, 1.0, True)
+        vw, _, _ = wind_at(2 * h * leg + h, e, turb)
         want = np.zeros(3)
         want[leg] = gust.u_ds
         np.testing.assert_allclose(vw, want, atol=1e-12)
         for frac in (0.1, 0.37, 1.5):
-            vw, dvdx, _ = E.wind(2 * h * leg + frac * h, e, turb, 1.0, True)
+            vw, dvdx, _ = wind_at(2 * h * leg + frac * h, e, turb)
             val = gust.u_ds / 2 * (1 - math.cos(math.pi * frac))
             assert vw[leg] == pytest.approx(val, rel=1e-12)
             assert np.count_nonzero(vw) == 1
             assert dvdx[leg] == pytest.approx(gust.u_ds / 2 * math.pi / h
                                               * math.sin(math.pi * frac), rel=1e-12)
     for xd in (-1.0, 6 * h + 1e-6, 9 * h):
-        vw, dvdx, _ = E.wind(xd, e, turb, 1.0, True)
+        vw, dvdx, _ = wind_at(xd, e, turb)
         assert not vw.any() and not dvdx.any()
     # Before its start there is no gust, whatever the distance.
-    assert not E.wind(h, e, turb, 1.0, False)[0].any()
+    assert not wind_at(h, e, turb, on=False)[0].any()
 
 
 def test_air_distance_counts_only_after_the_gust_start():

@@ -1,0 +1,182 @@
+"""The ``airship`` command.
+
+Subcommands: ``trim`` (steady flight of a profile), ``authority`` (actuator authority against a
+scenario's disturbance), ``demo`` (the main job of ``make demo``), ``bench`` (``make bench``).
+Bad arguments exit with code 2 and a message that names what is wrong.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+from airship import vehicle as V
+from airship.constants import DEG
+
+
+def _number(kind: str, low: float | None = None, strict: bool = False, allow_inf=False):
+    """argparse type: a finite float (or inf) with an optional lower bound."""
+
+    def parse(text: str) -> float:
+        try:
+            val = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{kind} must be a number, got {text!r}") from None
+        if math.isnan(val) or (math.isinf(val) and not allow_inf):
+            raise argparse.ArgumentTypeError(f"{kind} must be finite, got {text!r}")
+        if low is not None and (val < low or (strict and val == low)):
+            rel = ">" if strict else ">="
+            raise argparse.ArgumentTypeError(f"{kind} must be {rel} {low:g}, got {text!r}")
+        return val
+
+    return parse
+
+
+def _vehicle(text: str) -> str:
+    if text not in V.PROFILES:
+        raise argparse.ArgumentTypeError(
+            f"unknown vehicle {text!r}: choose one of {', '.join(V.PROFILES)}")
+    return text
+
+
+def _radius(text: str) -> float:
+    val = _number("turn radius", allow_inf=True)(text)
+    if abs(val) < 1.0:
+        raise argparse.ArgumentTypeError(f"turn radius must be at least 1 m, got {text!r}")
+    return val
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="airship", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("trim", help="steady level, climbing or turning flight of a profile")
+    p.add_argument("--vehicle", type=_vehicle, default="paper-dt",
+                   help=f"profile: {', '.join(V.PROFILES)} (default paper-dt)")
+    p.add_argument("--speed", type=_number("speed", 0.0, strict=True), required=True,
+                   help="horizontal ground speed, m/s (still air)")
+    p.add_argument("--turn-radius", type=_radius, default=math.inf,
+                   help="turn radius, m (positive: right turn; default straight)")
+    p.add_argument("--climb", type=_number("climb rate"), default=0.0, help="climb rate, m/s")
+    p.add_argument("--json", action="store_true", help="print JSON")
+
+    p = sub.add_parser("authority", help="actuator authority against a scenario's disturbance")
+    p.add_argument("--vehicle", type=_vehicle, default="paper-dt",
+                   help=f"profile: {', '.join(V.PROFILES)} (default paper-dt)")
+    p.add_argument("--speed", type=_number("speed", 0.0), default=20.0,
+                   help="airspeed, m/s (default 20)")
+    p.add_argument("--scenario", choices=("I", "II", "III"), default="I",
+                   help="scenario whose disturbance eq. (62) to compare (default I)")
+    p.add_argument("--disturbance-scale", type=_number("disturbance scale", 0.0), default=1.0,
+                   help="scale s of the disturbance (default 1, the paper's)")
+    p.add_argument("--attitude-tolerance", type=_number("attitude tolerance", 0.0),
+                   default=0.0, help="deg the helix trim may bank or pitch off the guidance "
+                                     "attitude (default 0)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+
+    p = sub.add_parser("demo", help="the main job of `make demo`")
+    p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
+    p.add_argument("--vehicle", type=_vehicle, default="paper-dt")
+
+    p = sub.add_parser("bench", help="speed of the plant (`make bench`)")
+    p.add_argument("--out", default=None, help="also write the JSON to this file")
+    return parser
+
+
+def cmd_trim(args) -> int:
+    from airship.trim import TrimRequest, trim
+
+    res = trim(V.get_profile(args.vehicle),
+               TrimRequest(speed=args.speed, climb=args.climb, turn_radius=args.turn_radius))
+    d = res.as_dict()
+    if args.json:
+        print(json.dumps(d, indent=2))
+        return 0
+    turn = "straight" if d["turn_radius_m"] is None else f"turn radius {d['turn_radius_m']:g} m"
+    print(f"trim: {d['profile']}, {d['speed_m_s']:g} m/s, climb {d['climb_m_s']:g} m/s, {turn}")
+    rows = [
+        ("roll", d["roll_deg"], "deg"), ("pitch", d["pitch_deg"], "deg"),
+        ("angle of attack", d["alpha_deg"], "deg"), ("sideslip", d["sideslip_deg"], "deg"),
+        ("thrust port", d["thrust_port_N"], "N"), ("thrust starboard", d["thrust_starboard_N"], "N"),
+        ("tilt mu", d["tilt_deg"], "deg"), ("T_x", d["T_x_N"], "N"), ("T_z", d["T_z_N"], "N"),
+        ("T_d", d["T_d_N"], "N"), ("elevator left", d["elevator_left_deg"], "deg"),
+        ("elevator right", d["elevator_right_deg"], "deg"),
+        ("rudder upper", d["rudder_upper_deg"], "deg"),
+        ("rudder lower", d["rudder_lower_deg"], "deg"),
+    ]
+    for name, val, unit in rows:
+        print(f"  {name:<18}{val:>12.2f} {unit}")
+    if d["feasible"]:
+        print("  feasible: every actuator inside its limits")
+    elif not d["balanced"]:
+        print("  INFEASIBLE: no balance found even without actuator limits")
+    else:
+        print("  INFEASIBLE: the balance drives actuators past their limits:")
+        for b in d["beyond_limits"]:
+            print(f"    {b['actuator']}: {b['value']:.2f} {b['unit']} (limit {b['limit']:g})")
+    return 0
+
+
+def cmd_authority(args) -> int:
+    from airship.authority import axis_authority, disturbance_forces, largest_scale
+    from sitl.scenarios import get_scenario
+
+    prof = V.get_profile(args.vehicle)
+    sc = get_scenario(args.scenario, disturbance_scale=args.disturbance_scale)
+    f = sc.env.scaled_disturbance
+    axes = axis_authority(prof, args.speed, f)
+    forces = disturbance_forces(prof, f)
+    s_max = largest_scale(prof, sc.env.disturbance, args.attitude_tolerance * DEG)
+    out = {
+        "profile": prof.name, "speed_m_s": args.speed, "scenario": sc.name,
+        "disturbance_scale": args.disturbance_scale,
+        "axes": [{**a.as_dict(), "disturbance_force": float(fk)} for a, fk in zip(axes, forces)],
+        "beyond_authority": [a.axis for a in axes if a.beyond],
+        "helix": {"speed_m_s": 20.0, "climb_m_s": 1.0, "radius_m": 20.0 * 300 / (2 * math.pi),
+                  "attitude_tolerance_deg": args.attitude_tolerance,
+                  "largest_disturbance_scale": s_max},
+    }
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    print(f"authority: {prof.name} at {args.speed:g} m/s against scenario {sc.name}, "
+          f"s = {args.disturbance_scale:g}")
+    print(f"  {'axis':<5}{'max +':>12}{'max -':>12}{'disturbance':>14}{'as force':>14}  beyond")
+    units = ["m/s^2"] * 3 + ["rad/s^2"] * 3
+    for a, fk, unit in zip(axes, forces, units):
+        mark = "BEYOND" if a.beyond else ""
+        print(f"  {a.axis:<5}{a.positive:>12.4g}{a.negative:>12.4g}{a.disturbance:>14.4g}"
+              f"{fk:>14.4g}  {mark}  ({unit}; N or N m)")
+    beyond = out["beyond_authority"]
+    print("  components beyond authority: " + (", ".join(beyond) if beyond else "none"))
+    if s_max == 0.0:
+        print("  helix (20 m/s, 955 m, 1 m/s climb): cannot be flown even without disturbance")
+    else:
+        print(f"  largest disturbance scale s holdable on the helix: {s_max:.4f} "
+              f"(attitude within {args.attitude_tolerance:g} deg of the guidance's)")
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command == "trim":
+        return cmd_trim(args)
+    if args.command == "authority":
+        return cmd_authority(args)
+    if args.command == "demo":
+        from gcs_tools.demo import run_demo
+
+        return run_demo(args.out, args.vehicle)
+    if args.command == "bench":
+        from gcs_tools.bench import run_bench
+
+        return run_bench(args.out)
+    parser.error(f"unknown command {args.command!r}")
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
