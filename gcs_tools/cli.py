@@ -132,7 +132,7 @@ def cmd_authority(args) -> int:
     out = {
         "profile": prof.name, "speed_m_s": args.speed, "scenario": sc.name,
         "disturbance_scale": args.disturbance_scale,
-        "axes": [{**a.as_dict(), "disturbance_force": float(fk)} for a, fk in zip(axes, forces)],
+        "axes": [{**a.as_dict(), "disturbance_force": float(fk)} for a, fk in zip(axes, forces, strict=True)],
         "beyond_authority": [a.axis for a in axes if a.beyond],
         "helix": {"speed_m_s": 20.0, "climb_m_s": 1.0, "radius_m": 20.0 * 300 / (2 * math.pi),
                   "attitude_tolerance_deg": args.attitude_tolerance,
@@ -143,12 +143,13 @@ def cmd_authority(args) -> int:
         return 0
     print(f"authority: {prof.name} at {args.speed:g} m/s against scenario {sc.name}, "
           f"s = {args.disturbance_scale:g}")
-    print(f"  {'axis':<5}{'max +':>12}{'max -':>12}{'disturbance':>14}{'as force':>14}  beyond")
-    units = ["m/s^2"] * 3 + ["rad/s^2"] * 3
-    for a, fk, unit in zip(axes, forces, units):
+    print(f"  {'axis':<5}{'max +':>11}{'max -':>11}{'disturbance':>13}{'unit':>9}"
+          f"{'as force':>13}{'unit':>5}  beyond")
+    units = [("m/s^2", "N")] * 3 + [("rad/s^2", "N m")] * 3
+    for a, fk, (unit, funit) in zip(axes, forces, units, strict=True):
         mark = "BEYOND" if a.beyond else ""
-        print(f"  {a.axis:<5}{a.positive:>12.4g}{a.negative:>12.4g}{a.disturbance:>14.4g}"
-              f"{fk:>14.4g}  {mark}  ({unit}; N or N m)")
+        print(f"  {a.axis:<5}{a.positive:>11.4g}{a.negative:>11.4g}{a.disturbance:>13.4g}"
+              f"{unit:>9}{fk:>13.4g}{funit:>5}  {mark}")
     beyond = out["beyond_authority"]
     print("  components beyond authority: " + (", ".join(beyond) if beyond else "none"))
     if s_max == 0.0:

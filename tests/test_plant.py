@@ -16,7 +16,7 @@ from airship.constants import DEG, G0
 from airship.state import State
 from sitl import environment as E
 from sitl.environment import Environment, Gust, Turbulence
-from sitl.plant import Plant, actuator_step, derivatives, rk4_step
+from sitl.plant import Plant, actuator_step, derivatives
 from sitl.scenarios import get_scenario
 
 NO_AERO = dict(cx1=0.0, cy1=0.0, cz1=0.0, cy3=0.0, cz3=0.0, cm1=0.0, cm2=0.0, cm3=0.0,
@@ -186,7 +186,7 @@ def test_actuators_respect_position_and_rate_limits():
     act = np.zeros(D.N_ACT)
     dt = 0.01
     cmd = np.array([5e6, -5e6, 3.0, 1.0, -1.0, 0.3, np.nan])
-    for k in range(100):
+    for _ in range(100):
         new = actuator_step(act, cmd, dt, P)
         surf_rate = np.abs(new[3:] - act[3:]) / dt
         assert np.all(surf_rate <= prof.surf_rate * (1 + 1e-12))
