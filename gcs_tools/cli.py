@@ -99,7 +99,8 @@ def cmd_trim(args) -> int:
     rows = [
         ("roll", d["roll_deg"], "deg"), ("pitch", d["pitch_deg"], "deg"),
         ("angle of attack", d["alpha_deg"], "deg"), ("sideslip", d["sideslip_deg"], "deg"),
-        ("thrust port", d["thrust_port_N"], "N"), ("thrust starboard", d["thrust_starboard_N"], "N"),
+        ("thrust port", d["thrust_port_N"], "N"),
+        ("thrust starboard", d["thrust_starboard_N"], "N"),
         ("tilt mu", d["tilt_deg"], "deg"), ("T_x", d["T_x_N"], "N"), ("T_z", d["T_z_N"], "N"),
         ("T_d", d["T_d_N"], "N"), ("elevator left", d["elevator_left_deg"], "deg"),
         ("elevator right", d["elevator_right_deg"], "deg"),
@@ -132,7 +133,8 @@ def cmd_authority(args) -> int:
     out = {
         "profile": prof.name, "speed_m_s": args.speed, "scenario": sc.name,
         "disturbance_scale": args.disturbance_scale,
-        "axes": [{**a.as_dict(), "disturbance_force": float(fk)} for a, fk in zip(axes, forces, strict=True)],
+        "axes": [{**a.as_dict(), "disturbance_force": float(fk)}
+                 for a, fk in zip(axes, forces, strict=True)],
         "beyond_authority": [a.axis for a in axes if a.beyond],
         "helix": {"speed_m_s": 20.0, "climb_m_s": 1.0, "radius_m": 20.0 * 300 / (2 * math.pi),
                   "attitude_tolerance_deg": args.attitude_tolerance,

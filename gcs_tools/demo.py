@@ -118,7 +118,8 @@ def _md_report(trims, auth, flight, wall) -> str:
               f"{flight['disturbance_scale']:.4f} (the largest the helix holds at the "
               "guidance attitude), aerodynamic uncertainty of eq. (67), 1-cosine gust from "
               "200 s.", "",
-              f"- radial error before the gust: at most {flight['radial_error_max_before_gust_m']:.1f} m",
+              "- radial error before the gust: at most "
+              f"{flight['radial_error_max_before_gust_m']:.1f} m",
               f"- radial error over 600 s: at most {flight['radial_error_max_m']:.1f} m, "
               f"{flight['radial_error_final_m']:.1f} m at the end",
               f"- climbed {flight['climb_m']:.1f} m (the helix climbs 600 m)",
