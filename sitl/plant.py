@@ -233,8 +233,8 @@ class Plant:
         if record_every < 1:
             raise ValueError("record_every must be at least 1")
         times, states, acts, self.x, self.act = simulate(
-            self.t0, self.steps, self.x, self.act, cmds, self.dt, self.P, self.Minv, self.E, self.turb,
-            int(record_every))
+            self.t0, self.steps, self.x, self.act, cmds, self.dt, self.P, self.Minv, self.E,
+            self.turb, int(record_every))
         self.steps += cmds.shape[0]
         return times, states, acts
 

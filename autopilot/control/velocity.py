@@ -1,0 +1,12 @@
+"""CLF velocity loop, paper eqs. (53)-(55): z3 = nu_a - nu_d, nu_dot_a,d = nu_dot_d - K3 z3."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def velocity_accel(k3: float, v_b, v_d, v_d_dot) -> np.ndarray:
+    """Desired body acceleration (3,) for the x and z axes (the y entry is left at 0)."""
+    acc = v_d_dot - k3 * (v_b - v_d)
+    acc[1] = 0.0
+    return acc

@@ -1,0 +1,165 @@
+"""In-process harness: the autopilot core flies the plant core, no sockets.
+
+One flight = one scenario, one vehicle profile, one parameter set. The plant steps at its
+100 Hz; the autopilot ticks on every plant step with the measurements of that instant. A
+flight that loses control (position error beyond ``LOST_ERROR_M``, pitch beyond 80 deg, or a
+non-finite state) stops there and says so; its metrics cover what was flown.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from airship import state as S
+from airship import vehicle as V
+from autopilot.core import AutopilotCore, Measurement
+from params import table
+from sitl.environment import Environment, Turbulence
+from sitl.plant import Plant
+from sitl.scenarios import Scenario, get_scenario
+
+LOST_ERROR_M = 2000.0
+LOST_PITCH = 80.0 * math.pi / 180.0
+RECORD_EVERY = 10  # ticks: 10 Hz records
+
+
+@dataclass
+class Flight:
+    """Recorded signals of one flight at 10 Hz (SI; angles in rad)."""
+
+    controller: str
+    scenario: str
+    profile: str
+    disturbance_scale: float
+    t: list = field(default_factory=list)
+    p: list = field(default_factory=list)
+    p_r: list = field(default_factory=list)
+    eta: list = field(default_factory=list)
+    eta_d: list = field(default_factory=list)
+    w_b: list = field(default_factory=list)
+    v_b: list = field(default_factory=list)
+    f_hat: list = field(default_factory=list)
+    d_hat: list = field(default_factory=list)
+    f_true: list = field(default_factory=list)
+    v_w_hat: list = field(default_factory=list)
+    v_w: list = field(default_factory=list)
+    cmd: list = field(default_factory=list)
+    saturated: list = field(default_factory=list)
+    lost_control_at: float | None = None
+    lost_reason: str = ""
+    wall_s: float = 0.0
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.asarray(getattr(self, k)) for k in (
+            "t", "p", "p_r", "eta", "eta_d", "w_b", "v_b", "f_hat", "d_hat", "f_true",
+            "v_w_hat", "v_w", "cmd", "saturated")}
+
+
+def measure(plant: Plant) -> Measurement:
+    """The autopilot's measurements from the plant's state (true values for now)."""
+    x = plant.x
+    va, alpha, beta = plant.air_data()
+    return Measurement(t=plant.t, p_n=x[S.PN].copy(), q=x[S.QUAT].copy(), v_b=x[S.VB].copy(),
+                       w_b=x[S.WB].copy(), airspeed=va, alpha=alpha, beta=beta)
+
+
+def fly(controller: str, scenario: Scenario, profile: V.VehicleProfile,
+        duration: float = 600.0, params: dict | None = None, progress=None) -> Flight:
+    """Fly ``scenario`` with the ready parameter set ``controller`` (``params`` overrides)."""
+    values = table.load_set(controller)
+    if params:
+        values = table.validated({**values, **params})
+    plant = Plant(profile, scenario.env, scenario.x0)
+    core = AutopilotCore(profile, values, scenario.reference)
+    n = int(round(duration / plant.dt))
+    rec = Flight(controller, scenario.name, profile.name, scenario.env.disturbance_scale)
+    f_true = scenario.env.scaled_disturbance
+    t0 = time.perf_counter()
+    for k in range(n + 1):
+        m = measure(plant)
+        cmd = core.step(m)
+        if k % RECORD_EVERY == 0:
+            log = core.last
+            rec.t.append(m.t)
+            rec.p.append(m.p_n)
+            rec.p_r.append(log.p_r)
+            rec.eta.append(log.eta)
+            rec.eta_d.append(log.eta_d)
+            rec.w_b.append(m.w_b)
+            rec.v_b.append(m.v_b)
+            rec.f_hat.append(log.f_hat)
+            rec.d_hat.append(log.d_hat)
+            rec.f_true.append(f_true)
+            rec.v_w_hat.append(log.v_w_hat)
+            rec.v_w.append(plant.wind())
+            rec.cmd.append(cmd)
+            rec.saturated.append(log.saturated)
+            if progress is not None:
+                progress(m.t, duration)
+        err = float(np.linalg.norm(m.p_n - core.last.p_r))
+        reason = ""
+        if not np.all(np.isfinite(plant.x)):
+            reason = "non-finite state"
+        elif err > LOST_ERROR_M:
+            reason = f"position error {err:.0f} m"
+        elif abs(core.last.eta[1]) > LOST_PITCH:
+            reason = f"pitch {math.degrees(core.last.eta[1]):.0f} deg"
+        if reason:
+            rec.lost_control_at, rec.lost_reason = m.t, reason
+            break
+        if k < n:
+            plant.step(cmd)
+    rec.wall_s = time.perf_counter() - t0
+    return rec
+
+
+def metrics(f: Flight, after: float = 60.0) -> dict:
+    """Tracking and effort figures of a flight (the fields of ``airship compare``)."""
+    a = f.arrays()
+    t = a["t"]
+    err = np.linalg.norm(a["p"] - a["p_r"], axis=1)
+    late = t >= after
+    att_err = a["eta"] - a["eta_d"]
+    att_err[:, 2] = (att_err[:, 2] + math.pi) % (2 * math.pi) - math.pi
+    settle = None
+    bad = np.where(err > 2.0)[0]
+    if len(bad) == 0:
+        settle = 0.0
+    elif bad[-1] + 1 < len(t):
+        settle = float(t[bad[-1] + 1])
+    obs_err = a["f_hat"] - a["f_true"]
+    thrust = np.abs(a["cmd"][:, :2]).max() if len(t) else 0.0
+    duration = float(t[-1]) if len(t) else 0.0
+    return {
+        "controller": f.controller, "scenario": f.scenario, "profile": f.profile,
+        "disturbance_scale": f.disturbance_scale,
+        "duration_s": duration,
+        "lost_control_at_s": f.lost_control_at, "lost_control_reason": f.lost_reason,
+        "rms_error_after_60s_m": float(np.sqrt(np.mean(err[late] ** 2))) if late.any() else None,
+        "max_error_after_60s_m": float(err[late].max()) if late.any() else None,
+        "final_error_m": float(err[-1]),
+        "settling_time_2m_s": settle,
+        "rms_attitude_error_deg": [float(v) for v in np.degrees(
+            np.sqrt(np.mean(att_err[late] ** 2, axis=0)))] if late.any() else None,
+        "observer_rms_error": [float(v) for v in np.sqrt(np.mean(obs_err[late] ** 2, axis=0))]
+        if late.any() else None,
+        "saturated_fraction": float(np.mean(a["saturated"])),
+        "peak_thrust_N": float(thrust),
+        "wall_s": f.wall_s,
+        "realtime_factor": duration / f.wall_s if f.wall_s > 0 else None,
+    }
+
+
+def scenario_for(name: str, disturbance_scale: float, seed: int | None) -> Scenario:
+    """A preset scenario, with seeded turbulence when a seed is given."""
+    sc = get_scenario(name, disturbance_scale=disturbance_scale)
+    if seed is None:
+        return sc
+    env = Environment(**{**sc.env.__dict__, "turbulence": Turbulence(seed=seed, sigma=0.3)})
+    return Scenario(sc.name, env, sc.initial, sc.reference)
+
+

@@ -1,0 +1,1 @@
+"""The parameter table (one declaration) and the ready parameter sets (``*.parm``)."""

@@ -1,0 +1,60 @@
+"""The autopilot core flying the plant in process (paper section 4)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from airship import vehicle as V
+from gcs_tools.harness import fly, metrics
+from sitl.scenarios import get_scenario
+
+
+@pytest.fixture(scope="module")
+def nominal_do_bsmc2():
+    return fly("do-bsmc2", get_scenario("nominal"), V.PAPER_DT, duration=200.0)
+
+
+def test_do_bsmc2_holds_the_helix_in_the_nominal_scenario(nominal_do_bsmc2):
+    f = nominal_do_bsmc2
+    a = f.arrays()
+    err = np.linalg.norm(a["p"] - a["p_r"], axis=1)
+    assert f.lost_control_at is None
+    assert err[0] > 60.0  # the paper's initial offset
+    assert err[a["t"] >= 120.0].max() < 2.0
+    assert err[-1] < 0.5
+    m = metrics(f)
+    assert m["settling_time_2m_s"] is not None and m["settling_time_2m_s"] < 120.0
+    # The trajectory really is the helix: 20 m/s around, climbing 1 m/s.
+    speed = np.linalg.norm(a["p"][-1] - a["p"][-11]) / (a["t"][-1] - a["t"][-11])
+    assert speed == pytest.approx(math.hypot(20.0, 1.0), rel=0.01)
+
+
+def test_observer_sees_no_disturbance_where_there_is_none(nominal_do_bsmc2):
+    a = nominal_do_bsmc2.arrays()
+    late = a["t"] >= 120.0
+    assert np.abs(a["f_hat"][late]).max() < 1e-3
+
+
+def test_scenario_one_at_a_holdable_scale():
+    sc = get_scenario("I", disturbance_scale=0.01)
+    f = fly("do-bsmc2", sc, V.PAPER_DT, duration=240.0)
+    a = f.arrays()
+    err = np.linalg.norm(a["p"] - a["p_r"], axis=1)
+    assert f.lost_control_at is None
+    assert err[a["t"] >= 200.0].max() < 1.0
+    # The observer finds the injected disturbance (fast axes).
+    late = a["t"] >= 200.0
+    f_true = 0.01 * np.array([0.4, -0.5, 0.4, 0.05, 0.1, 0.1])
+    np.testing.assert_allclose(a["f_hat"][late][-1][[0, 2, 3]], f_true[[0, 2, 3]], atol=5e-4)
+
+
+def test_loss_of_control_is_detected_and_the_run_ends_cleanly():
+    sc = get_scenario("I", disturbance_scale=1.0)
+    f = fly("do-bsmc2", sc, V.PAPER_DT, duration=300.0)
+    m = metrics(f)
+    assert f.lost_control_at is not None and f.lost_reason
+    assert all(math.isfinite(v) for v in (m["final_error_m"], m["saturated_fraction"]))
+    assert m["saturated_fraction"] > 0.5
