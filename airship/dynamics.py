@@ -168,6 +168,31 @@ def f_control(act, qbar, P):
     return x, y, z, ll, m, n
 
 
+def control_jacobian(act, qbar: float, profile: VehicleProfile) -> np.ndarray:
+    """d f_control / d act at ``act`` (6 x 7): exact for the surfaces, local for the thrusts.
+
+    f_control is linear in the surfaces and in each thrust, bilinear in thrust and tilt; the
+    allocator linearises it about the present command, which keeps the per-propeller limits
+    exact and lets it see the roll that tilted differential thrust makes.
+    """
+    tp, ts, mu = act[A_TP], act[A_TS], act[A_MU]
+    cm, sm = math.cos(mu), math.sin(mu)
+    tsum, tdif = tp + ts, tp - ts
+    dx, dy, dz = profile.d_x, profile.d_y, profile.d_z
+    j = np.zeros((6, N_ACT))
+    j[:, A_TP] = [cm, 0.0, -sm, dy * sm, dz * cm + dx * sm, dy * cm]
+    j[:, A_TS] = [cm, 0.0, -sm, -dy * sm, dz * cm + dx * sm, -dy * cm]
+    j[:, A_MU] = [-tsum * sm, 0.0, -tsum * cm, dy * cm * tdif, (dx * cm - dz * sm) * tsum,
+                  -dy * sm * tdif]
+    qb = qbar
+    j[1, A_RU] = j[1, A_RB] = qb * profile.c_y
+    j[2, A_EL] = j[2, A_ER] = qb * profile.c_z
+    j[3, A_EL:] = qb * profile.c_l * np.array([1.0, -1.0, 1.0, -1.0])
+    j[4, A_EL] = j[4, A_ER] = qb * profile.c_m
+    j[5, A_RU] = j[5, A_RB] = qb * profile.c_n
+    return j
+
+
 def control_matrix(qbar: float, profile: VehicleProfile) -> np.ndarray:
     """B of paper eq. (10) with the spec's rudder side force, 6 x n_virtual.
 
