@@ -38,6 +38,19 @@ from params import table
 ALLOC_ROWS = [0, 2, 3, 4, 5]  # X, Z, L, M, N: Y has no effector of its own
 
 
+def _cross(a, b) -> np.ndarray:
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
+def _body_rates(eta, eta_dot) -> np.ndarray:
+    """omega = J(eta)^-1 eta_dot (eq. 4, inverted by hand)."""
+    sf, cf = math.sin(eta[0]), math.cos(eta[0])
+    st, ct = math.sin(eta[1]), math.cos(eta[1])
+    a = eta_dot
+    return np.array([a[0] - st * a[2], cf * a[1] + sf * ct * a[2], -sf * a[1] + cf * ct * a[2]])
+
+
 @dataclass(frozen=True)
 class Measurement:
     """What the autopilot sees at one tick (SI, NED and body axes)."""
@@ -151,9 +164,9 @@ class AutopilotCore:
         # is the attitude loop's to correct, and projecting through the present attitude would
         # make the velocity loop push the hull sideways and up against it.
         r_d = frames.rotation_euler(*g.eta_d)
-        w_d = np.linalg.solve(frames.euler_rates_matrix(g.eta_d[0], g.eta_d[1]), g.eta_d_dot)
+        w_d = _body_rates(g.eta_d, g.eta_d_dot)
         v_d = r_d.T @ g.v_c
-        v_d_dot = r_d.T @ g.a_c - np.cross(w_d, v_d)
+        v_d_dot = r_d.T @ g.a_c - _cross(w_d, v_d)
         v_dot = velocity_accel(p["VEL_K3"], m.v_b, v_d, v_d_dot)
         v_dot = np.clip(v_dot, -p["VEL_ACC_MAX"], p["VEL_ACC_MAX"])
 
@@ -217,4 +230,8 @@ class AutopilotCore:
             res = self.alloc.solve(tied, v, lo[keep], hi[keep], u_p=u_p[keep])
             cmd = np.concatenate([[res.u[0], res.u[0]], res.u[1:]])
         achieved = np.array(D.f_control(cmd, qbar, self.P))
-        return cmd, achieved, bool(np.any(res.active != 0))
+        # Saturated: an actuator at a position limit (rate limits and the tilt trust region
+        # bind on most ticks while the commands move, and are not counted).
+        at_limit = (np.any(cmd[:2] >= prof.thrust_max) or np.any(cmd[:2] <= prof.thrust_min)
+                    or abs(cmd[D.A_MU]) >= tilt or np.any(np.abs(cmd[D.A_EL:]) >= prof.surf_max))
+        return cmd, achieved, bool(at_limit)

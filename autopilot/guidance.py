@@ -31,13 +31,13 @@ from airship.constants import DEG, G0
 class GuidanceGains:
     sigma1: float = 0.1
     sigma2: float = 0.2
-    c_psi: float = 12.0 * DEG
+    c_psi: float = 2.0 * DEG
     c_phi: float = 0.0
     phi_ff: bool = True
     pitch_ref: bool = True
     v_max: float = 30.0
     psi_max: float = 30.0 * DEG
-    beta_tau: float = 2.0
+    beta_tau: float = 5.0
     dd_tau: float = 1.0
 
     @classmethod

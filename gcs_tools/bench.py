@@ -5,7 +5,9 @@
   (``*_compiled_us``, the arithmetic alone);
 - ``open_loop_*``: simulated seconds per wall second of a 600 s open-loop flight at 100 Hz
   through Scenario III's disturbance, uncertainty and 1-cosine gust (trim commands held), and
-  the same with the seeded turbulence field on.
+  the same with the seeded turbulence field on;
+- ``control``: median (and p99) cost of one autopilot tick (guidance, observers, laws,
+  allocation) and the in-process closed-loop realtime factor of DO-BSMC2 in Scenario III.
 """
 
 from __future__ import annotations
@@ -116,9 +118,35 @@ def plant_bench() -> dict:
     return out
 
 
+def control_bench(scale: float = 0.0127, seconds: float = 120.0) -> dict:
+    """Median cost of one autopilot tick, and the in-process closed-loop speed (DO-BSMC2, III)."""
+    from autopilot.core import AutopilotCore
+    from gcs_tools.harness import fly, measure
+    from params import table
+
+    prof = V.PAPER_DT
+    sc = get_scenario("III", disturbance_scale=scale)
+    plant = Plant(prof, sc.env, sc.x0)
+    core = AutopilotCore(prof, table.load_set("do-bsmc2"), sc.reference)
+    ticks = []
+    for _ in range(int(seconds / plant.dt)):
+        m = measure(plant)
+        t0 = time.perf_counter()
+        cmd = core.step(m)
+        ticks.append(time.perf_counter() - t0)
+        plant.step(cmd)
+    tick_us = statistics.median(ticks[1000:]) * 1e6
+    f = fly("do-bsmc2", sc, prof, duration=seconds)
+    return {"control_cycle_us": tick_us,
+            "control_cycle_p99_us": float(np.percentile(ticks[1000:], 99) * 1e6),
+            "closed_loop_do_bsmc2_III_realtime_factor": seconds / f.wall_s,
+            "closed_loop_seconds": seconds, "disturbance_scale": scale}
+
+
 def run_bench(out_path: str | None = None) -> int:
-    result = {"machine": machine(), "plant": plant_bench(),
-              "targets": {"rk4_step_us": 20.0, "open_loop_sim_s_per_wall_s": 5000.0}}
+    result = {"machine": machine(), "plant": plant_bench(), "control": control_bench(),
+              "targets": {"rk4_step_us": 20.0, "open_loop_sim_s_per_wall_s": 5000.0,
+                          "control_cycle_us": 200.0, "closed_loop_realtime_factor": 300.0}}
     text = json.dumps(result, indent=2)
     print(text)
     if out_path:

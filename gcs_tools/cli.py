@@ -1,7 +1,8 @@
 """The ``airship`` command.
 
 Subcommands: ``trim`` (steady flight of a profile), ``authority`` (actuator authority against a
-scenario's disturbance), ``demo`` (the main job of ``make demo``), ``bench`` (``make bench``).
+scenario's disturbance), ``compare`` (controllers through a scenario, in process), ``demo``
+(the main job of ``make demo``), ``bench`` (``make bench``).
 Bad arguments exit with code 2 and a message that names what is wrong.
 """
 
@@ -41,6 +42,42 @@ def _vehicle(text: str) -> str:
     return text
 
 
+def _controller(text: str) -> str:
+    from gcs_tools.compare import CONTROLLERS
+
+    if text not in CONTROLLERS:
+        raise argparse.ArgumentTypeError(
+            f"unknown controller {text!r}: choose from {', '.join(CONTROLLERS)}")
+    return text
+
+
+def _int(kind: str, low: int):
+    def parse(text: str) -> int:
+        try:
+            val = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{kind} must be an integer, got {text!r}") from None
+        if val < low:
+            raise argparse.ArgumentTypeError(f"{kind} must be >= {low}, got {text!r}")
+        return val
+
+    return parse
+
+
+def _param(text: str) -> tuple[str, float]:
+    from params import table
+
+    name, sep, value = text.partition("=")
+    if not sep:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    if name not in table.BY_NAME:
+        raise argparse.ArgumentTypeError(f"unknown parameter {name!r}")
+    try:
+        return name, table.BY_NAME[name].check(value)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def _radius(text: str) -> float:
     val = _number("turn radius", allow_inf=True)(text)
     if abs(val) < 1.0:
@@ -74,6 +111,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--attitude-tolerance", type=_number("attitude tolerance", 0.0),
                    default=0.0, help="deg the helix trim may bank or pitch off the guidance "
                                      "attitude (default 0)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+
+    p = sub.add_parser("compare", help="fly controllers through a scenario in process")
+    p.add_argument("--scenario", choices=("nominal", "I", "II", "III"), default="nominal")
+    p.add_argument("--disturbance-scale", type=_number("disturbance scale", 0.0), default=1.0,
+                   help="scale s of the disturbance (default 1, the paper's)")
+    p.add_argument("--vehicle", type=_vehicle, default="paper-dt")
+    p.add_argument("--controllers", nargs="+", type=_controller, default=None,
+                   metavar="NAME", help="ready parameter sets (default: all eight)")
+    p.add_argument("--duration", type=_number("duration", 0.0, strict=True), default=600.0,
+                   help="simulated seconds (default 600)")
+    p.add_argument("--seed", type=_int("seed", 0), default=None,
+                   help="add seeded turbulence with this seed")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--param", action="append", type=_param, default=[], metavar="NAME=VALUE",
+                   help="override a parameter of every controller's set (repeatable)")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--json", action="store_true", help="print JSON")
 
     p = sub.add_parser("demo", help="the main job of `make demo`")
@@ -169,6 +223,13 @@ def main(argv=None) -> int:
         return cmd_trim(args)
     if args.command == "authority":
         return cmd_authority(args)
+    if args.command == "compare":
+        from gcs_tools.compare import CONTROLLERS, run_compare
+
+        return run_compare(args.scenario, args.disturbance_scale, args.vehicle,
+                           args.controllers or list(CONTROLLERS), args.duration, args.seed,
+                           args.out, args.json, figures=not args.no_figures,
+                           params=dict(args.param))
     if args.command == "demo":
         from gcs_tools.demo import run_demo
 

@@ -1,14 +1,13 @@
-"""``make demo``: what the model says about the paper's airship and its helix, as a report.
-
-Until the autopilot flies it closed loop, the main job is the plant's own story:
+"""``make demo``: the paper's helix flown by DO-BSMC2, and what the model says about it.
 
 1. the trims of every profile, straight at 20 m/s and on the paper's helix turn;
 2. the actuator authority against Scenario I's disturbance and the largest holdable scale;
-3. an open-loop flight of 600 s: the helix trim of the chosen profile held through Scenario
-   III's gust (at the holdable disturbance scale), compared with the ideal circle, which shows
-   what the controller must correct.
+3. an open-loop flight of 600 s: the helix trim held through Scenario III's gust, compared
+   with the ideal circle, which shows what the controller must correct;
+4. the closed loop: DO-BSMC2 flies the helix through Scenario III at that scale for 600 s (in
+   process: the autopilot core against the plant core), with the paper's figures.
 
-Writes ``OUT/report.md`` and ``OUT/report.json``.
+Writes ``OUT/report.md``, ``OUT/report.json`` and the figures.
 """
 
 from __future__ import annotations
@@ -83,7 +82,17 @@ def _open_loop(profile: V.VehicleProfile, scale: float) -> dict:
     }
 
 
-def _md_report(trims, auth, flight, wall) -> str:
+def _closed_loop(profile: V.VehicleProfile, scale: float, out_dir: str) -> dict:
+    from gcs_tools.harness import fly, metrics
+    from gcs_tools.plots import write_figures
+
+    f = fly("do-bsmc2", get_scenario("III", disturbance_scale=scale), profile, duration=600.0)
+    m = metrics(f)
+    m["figures"] = write_figures([f], out_dir, f"DO-BSMC2, Scenario III, s = {scale:.4f}")
+    return m
+
+
+def _md_report(trims, auth, flight, wall, closed=None) -> str:
     lines = ["# Airship flight stack: plant report", "",
              "Profiles, trims and authority of the paper's airship (Table 1 with the force "
              "terms of the spec), and an open-loop flight of the helix trim.", "",
@@ -128,7 +137,23 @@ def _md_report(trims, auth, flight, wall) -> str:
               "Open loop the trim drifts off the circle: disturbance, uncertainty and the gust "
               "are not corrected, and the hull is directionally unstable (Munk moment). "
               "Closing the loop is the autopilot's job.", "",
-              f"Report written in {wall:.1f} s."]
+              ]
+    if closed is not None:
+        lost = ("no loss of control" if closed["lost_control_at_s"] is None
+                else f"lost control at {closed['lost_control_at_s']:.0f} s "
+                     f"({closed['lost_control_reason']})")
+        lines += ["## Closed loop: DO-BSMC2 on the helix through Scenario III", "",
+                  f"Profile {closed['profile']}, s = {closed['disturbance_scale']:.4f}, "
+                  "paper's gains (eqs. 63b, 64), 600 s, in process.", "",
+                  f"- RMS position error after 60 s: {closed['rms_error_after_60s_m']:.3f} m, "
+                  f"largest {closed['max_error_after_60s_m']:.2f} m, final "
+                  f"{closed['final_error_m']:.3f} m; {lost}",
+                  f"- settled within 2 m at {closed['settling_time_2m_s']} s; actuators at a "
+                  f"limit {closed['saturated_fraction']:.0%} of the time; peak thrust "
+                  f"{closed['peak_thrust_N'] / 1e3:.1f} kN per propeller",
+                  f"- {closed['realtime_factor']:.0f} times real time", ""]
+        lines += [f"![{n}]({n})" for n in closed["figures"]] + [""]
+    lines.append(f"Report written in {wall:.1f} s.")
     return "\n".join(lines) + "\n"
 
 
@@ -144,13 +169,17 @@ def run_demo(out_dir: str, vehicle: str = "paper-dt") -> int:
                  if r["profile"] == profile.name)
     print(f"open-loop flight, {profile.name}, Scenario III, s = {scale:.4f} ...", flush=True)
     flight = _open_loop(profile, scale if scale > 0 else 0.0)
+    print("closed loop: DO-BSMC2 through Scenario III, 600 s ...", flush=True)
+    closed = _closed_loop(profile, scale, out_dir)
     wall = time.perf_counter() - t0
-    report = {"trims": trims, "authority": auth, "open_loop": flight, "wall_s": wall}
+    report = {"trims": trims, "authority": auth, "open_loop": flight, "closed_loop": closed,
+              "wall_s": wall}
     with open(os.path.join(out_dir, "report.json"), "w") as fh:
         json.dump(report, fh, indent=2, default=float)
-    md = _md_report(trims, auth, flight, wall)
+    md = _md_report(trims, auth, flight, wall, closed)
     with open(os.path.join(out_dir, "report.md"), "w") as fh:
         fh.write(md)
     print(md)
     print(f"wrote {os.path.join(out_dir, 'report.md')} and report.json")
-    return 0 if math.isfinite(flight["radial_error_max_m"]) else 1
+    return 0 if math.isfinite(flight["radial_error_max_m"]) and math.isfinite(
+        closed["final_error_m"]) else 1

@@ -23,11 +23,14 @@ def test_table_is_well_formed():
         assert p.check(p.default) == p.default
 
 
-def test_defaults_are_the_papers_do_bsmc2_gains():
+def test_defaults_are_the_papers_do_bsmc2_gains_except_the_guidance():
     d = table.defaults()
     assert table.CONTROLLERS[d["CTRL_LAW"]] == "bsmc2" and d["CTRL_DO"] == 1
     assert [d[f"NDO_L{i}"] for i in range(1, 7)] == [7.8, 0.008, 2.4, 1.8, 0.275, 0.45]
-    assert (d["GUID_SIGMA1"], d["GUID_SIGMA2"], d["GUID_C_PSI"]) == (0.1, 0.2, 12.0)
+    assert (d["GUID_SIGMA1"], d["GUID_SIGMA2"]) == (0.1, 0.2)
+    # Our guidance law is not the paper's (not public): its c_psi of 12 deg s/m destabilises
+    # it from the paper's initial offset under eq. (67) uncertainty (docs/results.md).
+    assert d["GUID_C_PSI"] == 2.0
     assert (d["ATT_K1"], d["VEL_K3"], d["ATT_GAMMA_D"]) == (0.5, 4.0, 0.2)
 
 

@@ -68,16 +68,19 @@ class AttitudeLaw:
 
     def omega_dot(self, dt, eta, omega, eta_d, eta_d_dot, eta_d_ddot) -> np.ndarray:
         phi, theta = eta[0], eta[1]
-        j0 = np.array([[1.0, math.sin(phi) * math.tan(theta), math.cos(phi) * math.tan(theta)],
-                       [0.0, math.cos(phi), -math.sin(phi)],
-                       [0.0, math.sin(phi) / math.cos(theta), math.cos(phi) / math.cos(theta)]])
-        eta_dot = j0 @ omega
+        sf, cf = math.sin(phi), math.cos(phi)
+        st, ct = math.sin(theta), math.cos(theta)
+        p, q, r = omega[0], omega[1], omega[2]
+        tt = st / ct
+        eta_dot = np.array([p + (sf * q + cf * r) * tt, cf * q - sf * r, (sf * q + cf * r) / ct])
         j, j_dot = euler_rate_matrices(phi, theta, eta_dot[0], eta_dot[1])
         z1 = np.array([eta[0] - eta_d[0], eta[1] - eta_d[1], wrap(eta[2] - eta_d[2])])
         z1_dot = eta_dot - eta_d_dot
         self.last_z1, self.last_z1_dot = z1, z1_dot
-        acc = self.eta_ddot(z1, z1_dot, eta_d_ddot)
-        return np.linalg.solve(j, acc - j_dot @ omega) - self.adapt(dt, j, z1, z1_dot)
+        a = self.eta_ddot(z1, z1_dot, eta_d_ddot) - j_dot @ omega
+        # J^-1 of eq. (4), written out.
+        inv = np.array([a[0] - st * a[2], cf * a[1] + sf * ct * a[2], -sf * a[1] + cf * ct * a[2]])
+        return inv - self.adapt(dt, j, z1, z1_dot)
 
 
 class Backstepping(AttitudeLaw):
