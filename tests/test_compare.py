@@ -14,7 +14,7 @@ def test_compare_writes_metrics_table_and_figures(tmp_path):
     run = subprocess.run(
         [sys.executable, "-m", "gcs_tools.cli", "compare", "--scenario", "III",
          "--disturbance-scale", "0.01", "--controllers", "do-bsmc2", "bsmc2",
-         "--duration", "40", "--out", str(out), "--json"],
+         "--duration", "65", "--out", str(out), "--json"],
         capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stderr
     data = json.loads((out / "metrics.json").read_text())
@@ -22,7 +22,7 @@ def test_compare_writes_metrics_table_and_figures(tmp_path):
     names = [m["controller"] for m in data["controllers"]]
     assert names == ["do-bsmc2", "bsmc2"]
     for m in data["controllers"]:
-        assert m["duration_s"] == 40.0 and m["lost_control_at_s"] is None
+        assert m["duration_s"] == 65.0 and m["lost_control_at_s"] is None
         assert len(m["observer_rms_error"]) == 6 and m["realtime_factor"] > 1.0
     table = (out / "table.md").read_text()
     assert "| do-bsmc2 |" in table and "position_error.png" in table
