@@ -48,7 +48,7 @@ def _authority() -> list[dict]:
             "profile": prof.name,
             "beyond_authority": [a.axis for a in axes if a.beyond],
             "axes": [a.as_dict() for a in axes],
-            "largest_scale_guidance_attitude": largest_scale(prof, PAPER_DISTURBANCE, tol=2e-3),
+            "largest_scale_guidance_attitude": largest_scale(prof, PAPER_DISTURBANCE, tol=1e-3),
             "largest_scale_5deg_attitude": largest_scale(prof, PAPER_DISTURBANCE, 5.0 * DEG,
                                                          tol=2e-3),
         })
@@ -144,7 +144,8 @@ def _md_report(trims, auth, flight, wall, closed=None) -> str:
                      f"({closed['lost_control_reason']})")
         lines += ["## Closed loop: DO-BSMC2 on the helix through Scenario III", "",
                   f"Profile {closed['profile']}, s = {closed['disturbance_scale']:.4f}, "
-                  "paper's gains (eqs. 63b, 64), 600 s, in process.", "",
+                  "the paper's attitude, velocity and observer gains (eqs. 63b, 64) with the "
+                  "guidance constants of docs/results.md, 600 s, in process.", "",
                   f"- RMS position error after 60 s: {closed['rms_error_after_60s_m']:.3f} m, "
                   f"largest {closed['max_error_after_60s_m']:.2f} m, final "
                   f"{closed['final_error_m']:.3f} m; {lost}",

@@ -32,6 +32,23 @@ def test_do_bsmc2_holds_the_helix_in_the_nominal_scenario(nominal_do_bsmc2):
     assert speed == pytest.approx(math.hypot(20.0, 1.0), rel=0.01)
 
 
+@pytest.mark.parametrize("controller", ["bs", "smc", "bsmc1", "bsmc2", "do-bs", "do-smc"])
+def test_the_other_controllers_hold_the_nominal_helix(controller):
+    # DO-BSMC1 is left out: with the paper's gains it takes 439 s to settle (docs/results.md).
+    f = fly(controller, get_scenario("nominal"), V.PAPER_DT, duration=200.0)
+    a = f.arrays()
+    err = np.linalg.norm(a["p"] - a["p_r"], axis=1)
+    assert f.lost_control_at is None
+    assert err[a["t"] >= 120.0].max() < 2.0
+
+
+def test_the_observer_beats_its_twin_in_scenario_one():
+    sc = get_scenario("I", disturbance_scale=0.0127)
+    rms = {c: metrics(fly(c, sc, V.PAPER_DT, duration=240.0))["rms_error_after_60s_m"]
+           for c in ("bsmc2", "do-bsmc2")}
+    assert rms["do-bsmc2"] < 0.5 * rms["bsmc2"]
+
+
 def test_observer_sees_no_disturbance_where_there_is_none(nominal_do_bsmc2):
     a = nominal_do_bsmc2.arrays()
     late = a["t"] >= 120.0
