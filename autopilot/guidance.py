@@ -29,16 +29,18 @@ from airship.constants import DEG, G0
 
 @dataclass(frozen=True)
 class GuidanceGains:
-    sigma1: float = 0.1
-    sigma2: float = 0.2
-    c_psi: float = 2.0 * DEG
-    c_phi: float = 0.0
-    phi_ff: bool = True
-    pitch_ref: bool = True
-    v_max: float = 30.0
-    psi_max: float = 30.0 * DEG
-    beta_tau: float = 5.0
-    dd_tau: float = 1.0
+    """The guider's constants in SI (rad, s); defaults live in the parameter table only."""
+
+    sigma1: float
+    sigma2: float
+    c_psi: float
+    c_phi: float
+    phi_ff: bool
+    pitch_ref: bool
+    v_max: float
+    psi_max: float
+    beta_tau: float
+    dd_tau: float
 
     @classmethod
     def from_params(cls, p: dict) -> "GuidanceGains":

@@ -67,37 +67,24 @@ def write_figures(flights: list, out_dir: str, title: str) -> list[str]:
     ax[0].legend(fontsize=7, ncol=4)
     save(fig, "attitude.png")
 
-    # Angular rates (Figs. 5, 11, 20).
-    fig, ax = _grid(plt, 3, f"{title}: body rates (deg/s)")
-    for name, a in arrays:
-        for i in range(3):
-            ax[i].plot(a["t"], np.degrees(a["w_b"][:, i]), lw=0.8, label=name)
-    for i, n in enumerate("pqr"):
-        ax[i].set_ylabel(n)
-    ax[0].legend(fontsize=7, ncol=4)
-    save(fig, "rates.png")
+    def components(key, labels, title_, name, scale=1.0, truth=None):
+        """One panel per component of ``key`` for every controller, truth in black."""
+        fig, ax = _grid(plt, len(labels), f"{title}: {title_}")
+        for ctrl, a in arrays:
+            for i in range(len(labels)):
+                ax[i].plot(a["t"], scale * a[key][:, i], lw=0.8, label=ctrl)
+        for i, lab in enumerate(labels):
+            if truth is not None:
+                ax[i].plot(arrays[0][1]["t"], scale * arrays[0][1][truth][:, i], "k", lw=1.0)
+            ax[i].set_ylabel(lab)
+        ax[0].legend(fontsize=7, ncol=4)
+        save(fig, name)
 
-    # Disturbance estimates against truth (Figs. 6-8, 13-15).
-    fig, ax = _grid(plt, 6, f"{title}: disturbance estimate, black: injected f")
-    for name, a in arrays:
-        for i in range(6):
-            ax[i].plot(a["t"], a["f_hat"][:, i], lw=0.8, label=name)
-    a0 = arrays[0][1]
-    for i, n in enumerate(AXES_DIST):
-        ax[i].plot(a0["t"], a0["f_true"][:, i], "k", lw=1.0)
-        ax[i].set_ylabel(n)
-    ax[0].legend(fontsize=7, ncol=4)
-    save(fig, "disturbance_estimates.png")
-
-    # Speeds (Figs. 12, 19).
-    fig, ax = _grid(plt, 3, f"{title}: body velocity (m/s)")
-    for name, a in arrays:
-        for i in range(3):
-            ax[i].plot(a["t"], a["v_b"][:, i], lw=0.8, label=name)
-    for i, n in enumerate("uvw"):
-        ax[i].set_ylabel(n)
-    ax[0].legend(fontsize=7, ncol=4)
-    save(fig, "speeds.png")
+    # Figs. 5, 11, 20; 6-8, 13-15; 12, 19.
+    components("w_b", "pqr", "body rates (deg/s)", "rates.png", scale=180.0 / np.pi)
+    components("f_hat", AXES_DIST, "disturbance estimate, black: injected f",
+               "disturbance_estimates.png", truth="f_true")
+    components("v_b", "uvw", "body velocity (m/s)", "speeds.png")
 
     # Control inputs (Fig. 16).
     fig, ax = _grid(plt, 4, f"{title}: actuators")
@@ -112,14 +99,6 @@ def write_figures(flights: list, out_dir: str, title: str) -> list[str]:
     ax[0].legend(fontsize=7, ncol=4)
     save(fig, "controls.png")
 
-    # Wind estimates (Fig. 21).
-    fig, ax = _grid(plt, 3, f"{title}: wind (m/s), black: truth")
-    for name, a in arrays:
-        for i in range(3):
-            ax[i].plot(a["t"], a["v_w_hat"][:, i], lw=0.8, label=name)
-    for i, n in enumerate(AXES_POS):
-        ax[i].plot(a0["t"], a0["v_w"][:, i], "k", lw=1.0)
-        ax[i].set_ylabel(n)
-    ax[0].legend(fontsize=7, ncol=4)
-    save(fig, "wind.png")
+    components("v_w_hat", AXES_POS, "wind (m/s), black: truth", "wind.png",
+               truth="v_w")  # Fig. 21
     return written
