@@ -107,30 +107,37 @@ class AutopilotCore:
         self.last: TickLog | None = None
 
     def set_params(self, params: dict) -> None:
-        """Take a new parameter set (validated); laws and observers restart when changed."""
+        """Take a new parameter set (validated), effective from the next tick.
+
+        Gains change in place: the guidance filters, the observers' estimates and the
+        adaptive estimate carry on; only a change of CTRL_LAW starts a new attitude law.
+        """
         p = table.validated(params)
         old = getattr(self, "params", None)
         self.params = p
-        self.guidance = Guidance(GuidanceGains.from_params(p))
-        law = table.CONTROLLERS[p["CTRL_LAW"]]
+        gains = GuidanceGains.from_params(p)
+        if old is None:
+            self.guidance = Guidance(gains)
+            self.ndo = DisturbanceObserver([p[f"NDO_L{i}"] for i in range(1, 7)])
+            self.wobs = WindObserver(p["WOBS_L_XI"], p["WOBS_L_W"])
+        else:
+            self.guidance.g = gains
+            self.ndo.L = np.array([p[f"NDO_L{i}"] for i in range(1, 7)])
+            self.wobs.l_xi, self.wobs.l_w = p["WOBS_L_XI"], p["WOBS_L_W"]
         if old is None or old["CTRL_LAW"] != p["CTRL_LAW"]:
-            self.law = LAWS[law](p)
+            self.law = LAWS[table.CONTROLLERS[p["CTRL_LAW"]]](p)
         else:
             self.law.p = p
             self.law.k1, self.law.layer = p["ATT_K1"], p["ATT_BLAYER"]
-        gains = [p[f"NDO_L{i}"] for i in range(1, 7)]
-        if old is None or any(old[f"NDO_L{i}"] != p[f"NDO_L{i}"] for i in range(1, 7)):
-            self.ndo = DisturbanceObserver(gains)
-        if old is None or (old["WOBS_L_XI"], old["WOBS_L_W"]) != (p["WOBS_L_XI"], p["WOBS_L_W"]):
-            self.wobs = WindObserver(p["WOBS_L_XI"], p["WOBS_L_W"])
         prof = self.profile
         t_max = max(abs(prof.thrust_min), abs(prof.thrust_max))
         ranges = [t_max, t_max, prof.tilt_max] + [prof.surf_max] * 4
         self.w_u = 1.0 / np.array(ranges if prof.diff_thrust else ranges[1:])
         self.w_v = 1.0 / np.array([p["ALLOC_W_X"], p["ALLOC_W_Z"], p["ALLOC_W_L"],
                                    p["ALLOC_W_M"], p["ALLOC_W_N"]])
-        self.alloc = ActiveSetAllocator(gamma=p["ALLOC_GAMMA"], max_iter=p["ALLOC_ITER"],
-                                        W_u=self.w_u, W_v=self.w_v)
+        if old is None or (old["ALLOC_GAMMA"], old["ALLOC_ITER"]) != (p["ALLOC_GAMMA"],
+                                                                     p["ALLOC_ITER"]):
+            self.alloc = ActiveSetAllocator(gamma=p["ALLOC_GAMMA"], max_iter=p["ALLOC_ITER"])
 
     # -----------------------------------------------------------------------------------------
     def step(self, m: Measurement) -> np.ndarray:
@@ -184,7 +191,7 @@ class AutopilotCore:
         nu_dot[1] = (f_model[1] + comp[1] - (row @ nu_dot - row[1] * nu_dot[1])) / row[1]
         demand = self.M @ nu_dot - f_model - comp
 
-        # 5. allocation and thrust recovery
+        # 5. allocation on the physical actuators
         qbar = 0.5 * self.profile.rho * m.airspeed**2
         cmd, achieved, saturated = self._allocate(demand, qbar, dt)
 
@@ -222,12 +229,13 @@ class AutopilotCore:
                       + list(np.minimum(prof.surf_max, u0[D.A_EL:] + step)))
         u_p = np.clip(np.zeros(D.N_ACT), lo, hi)  # rest: no thrust, no tilt, surfaces centred
         if prof.diff_thrust:
-            res = self.alloc.solve(jac, v, lo, hi, u_p=u_p)
+            res = self.alloc.solve(jac, v, lo, hi, u_p=u_p, W_u=self.w_u, W_v=self.w_v)
             cmd = res.u.copy()
         else:  # T_p = T_s = T: one column for both
             tied = np.column_stack([jac[:, 0] + jac[:, 1], jac[:, 2:]])
             keep = [0] + list(range(2, D.N_ACT))
-            res = self.alloc.solve(tied, v, lo[keep], hi[keep], u_p=u_p[keep])
+            res = self.alloc.solve(tied, v, lo[keep], hi[keep], u_p=u_p[keep], W_u=self.w_u,
+                                   W_v=self.w_v)
             cmd = np.concatenate([[res.u[0], res.u[0]], res.u[1:]])
         achieved = np.array(D.f_control(cmd, qbar, self.P))
         # Saturated: an actuator at a position limit (rate limits and the tilt trust region

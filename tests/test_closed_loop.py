@@ -75,3 +75,25 @@ def test_loss_of_control_is_detected_and_the_run_ends_cleanly():
     assert f.lost_control_at is not None and f.lost_reason
     assert all(math.isfinite(v) for v in (m["final_error_m"], m["saturated_fraction"]))
     assert m["saturated_fraction"] > 0.5
+
+
+def test_a_gain_change_takes_effect_at_the_next_tick_and_keeps_the_estimates():
+    from autopilot.core import AutopilotCore
+    from gcs_tools.harness import measure
+    from params import table
+    from sitl.plant import Plant
+
+    sc = get_scenario("I", disturbance_scale=0.01)
+    plant = Plant(V.PAPER_DT, sc.env, sc.x0)
+    core = AutopilotCore(V.PAPER_DT, table.load_set("do-bsmc2"), sc.reference)
+    for _ in range(500):
+        plant.step(core.step(measure(plant)))
+    f_hat, d_hat = core.ndo.f_hat.copy(), core.law.d_hat.copy()
+    values = dict(core.params, VEL_K3=1.0)
+    core.set_params(values)
+    assert core.params["VEL_K3"] == 1.0
+    np.testing.assert_array_equal(core.ndo.f_hat, f_hat)
+    np.testing.assert_array_equal(core.law.d_hat, d_hat)
+    with pytest.raises(ValueError, match="VEL_K3"):
+        core.set_params(dict(values, VEL_K3=-1.0))
+    assert core.params["VEL_K3"] == 1.0  # a refused set changes nothing
