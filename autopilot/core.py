@@ -6,14 +6,15 @@ Per tick (paper Fig. 2 and section 3, spec sections 7-10):
 2. wind observer (eqs. 70-71) from air data and position;
 3. attitude law (BS / SMC / BSMC1 / BSMC2) -> omega_dot_d; CLF velocity loop -> v_dot_d;
 4. force and moment demand, eq. (56): U = M_a nu_dot_d - F(x), minus M_a f_hat when the
-   disturbance observer compensates (u_f of eq. 16);
+   disturbance observer compensates (u_f of eq. 16), with the actuators' share of the
+   acceleration bounded by the command limits;
 5. active-set allocation on [X, Z, L, M, N] under position and rate limits, thrust recovery
    (eq. 11) -> physical actuator commands;
 6. disturbance observer update (eq. 13) with the force the commands produce.
 
 The side velocity is not commanded (no lateral force effector): its acceleration in the demand
-is the one the model's Y equation gives with no side force, so that the coupling of sway with
-roll through the CG offset is accounted for. Time is an argument; the core reads no clock and
+is the one that leaves the side force at zero, so that the coupling of sway with roll through
+the CG offset is accounted for. Time is an argument; the core reads no clock and
 never imports ``sitl``.
 """
 
@@ -165,8 +166,6 @@ class AutopilotCore:
 
         # 3. control laws
         omega_dot = self.law.omega_dot(dt_obs, eta, m.w_b, g.eta_d, g.eta_d_dot, g.eta_d_ddot)
-        acc_max = np.array([p["ATT_ACC_MAX_R"], p["ATT_ACC_MAX_P"], p["ATT_ACC_MAX_Y"]])
-        omega_dot = np.clip(omega_dot, -acc_max, acc_max)
         # nu_d is v_c seen from the desired attitude, not the present one: an attitude error
         # is the attitude loop's to correct, and projecting through the present attitude would
         # make the velocity loop push the hull sideways and up against it.
@@ -175,7 +174,6 @@ class AutopilotCore:
         v_d = r_d.T @ g.v_c
         v_d_dot = r_d.T @ g.a_c - _cross(w_d, v_d)
         v_dot = velocity_accel(p["VEL_K3"], m.v_b, v_d, v_d_dot)
-        v_dot = np.clip(v_dot, -p["VEL_ACC_MAX"], p["VEL_ACC_MAX"])
 
         # 4. force and moment demand, eq. (56)
         x = np.zeros(14)
@@ -184,12 +182,19 @@ class AutopilotCore:
         x[10:13] = m.w_b
         f_model = np.array(D.body_forces(x, np.zeros(D.N_ACT), v_w, np.zeros(3), self.P)[0])
         f_hat = self.ndo.correct(dt_obs, nu, self.Minv @ f_model).copy()
-        comp = self.M @ f_hat if p["CTRL_DO"] else np.zeros(6)
-        nu_dot = np.concatenate([v_dot, omega_dot])
-        # Side acceleration from the Y equation with no side force.
+        # What the hull would do with the actuators idle: the model's forces, plus the
+        # estimated disturbance when the observer compensates (u_f of eq. 16).
+        nu_dot_free = self.Minv @ f_model + (f_hat if p["CTRL_DO"] else 0.0)
+        # U = M_a (nu_dot_d - nu_dot_free) = M_a nu_dot_d - F - M_a f_hat (eq. 56 with u_f).
+        # The command limits bound the actuators' share, not the total acceleration: the
+        # pendulum may swing the hull back faster than the limit, and must not be fought.
+        lim = np.array([p["VEL_ACC_MAX"]] * 3 + [p["ATT_ACC_MAX_R"], p["ATT_ACC_MAX_P"],
+                                                 p["ATT_ACC_MAX_Y"]])
+        share = np.clip(np.concatenate([v_dot, omega_dot]) - nu_dot_free, -lim, lim)
+        # No side force effector: the side acceleration is whatever leaves U_Y = 0.
         row = self.M[1]
-        nu_dot[1] = (f_model[1] + comp[1] - (row @ nu_dot - row[1] * nu_dot[1])) / row[1]
-        demand = self.M @ nu_dot - f_model - comp
+        share[1] = -(row @ share - row[1] * share[1]) / row[1]
+        demand = self.M @ share
 
         # 5. allocation on the physical actuators
         qbar = 0.5 * self.profile.rho * m.airspeed**2
