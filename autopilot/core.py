@@ -182,15 +182,20 @@ class AutopilotCore:
         x[10:13] = m.w_b
         f_model = np.array(D.body_forces(x, np.zeros(D.N_ACT), v_w, np.zeros(3), self.P)[0])
         f_hat = self.ndo.correct(dt_obs, nu, self.Minv @ f_model).copy()
-        # What the hull would do with the actuators idle: the model's forces, plus the
-        # estimated disturbance when the observer compensates (u_f of eq. 16).
-        nu_dot_free = self.Minv @ f_model + (f_hat if p["CTRL_DO"] else 0.0)
-        # U = M_a (nu_dot_d - nu_dot_free) = M_a nu_dot_d - F - M_a f_hat (eq. 56 with u_f).
-        # The command limits bound the actuators' share, not the total acceleration: the
-        # pendulum may swing the hull back faster than the limit, and must not be fought.
+        # U = U_BSMC + u_f (eq. 17): U_BSMC = M_a nu_dot_d - F (eq. 56) and the compensator
+        # u_f = -M_a f_hat (eq. 16). The command limits bound either the law's output nu_dot_d
+        # (CTRL_LIMIT 0) or its share beyond the model, nu_dot_d - M_a^-1 F (CTRL_LIMIT 1: the
+        # actuators then never fight the pendulum to hold a bounded total acceleration).
         lim = np.array([p["VEL_ACC_MAX"]] * 3 + [p["ATT_ACC_MAX_R"], p["ATT_ACC_MAX_P"],
                                                  p["ATT_ACC_MAX_Y"]])
-        share = np.clip(np.concatenate([v_dot, omega_dot]) - nu_dot_free, -lim, lim)
+        law = np.concatenate([v_dot, omega_dot])
+        free = self.Minv @ f_model
+        if p["CTRL_LIMIT"] == 0:
+            share = np.clip(law, -lim, lim) - free  # the law's output bounded (eq. 56 as is)
+        else:
+            share = np.clip(law - free, -lim, lim)  # the law's share beyond the model bounded
+        if p["CTRL_DO"]:
+            share = share - f_hat
         # No side force effector: the side acceleration is whatever leaves U_Y = 0.
         row = self.M[1]
         share[1] = -(row @ share - row[1] * share[1]) / row[1]
