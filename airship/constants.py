@@ -5,3 +5,6 @@ G0 = 9.80665
 
 DEG = 0.017453292519943295
 """One degree in radians."""
+
+EARTH_RADIUS_M = 6378137.0
+"""WGS-84 equatorial radius, m: the flat-earth conversion of local NED to latitude/longitude."""
