@@ -52,7 +52,7 @@ TABLE: tuple[Param, ...] = (
     # Controller choice.
     _p("CTRL_LAW", int, "", 0, 3, 3, "attitude law: 0 BS, 1 SMC, 2 BSMC1, 3 BSMC2"),
     _p("CTRL_DO", int, "", 0, 1, 1, "disturbance-observer compensation u_f of eq. (16) on"),
-    _p("CTRL_LIMIT", int, "", 0, 1, 0,
+    _p("CTRL_LIMIT", int, "", 0, 1, 1,
        "command limits bound 0: the law's acceleration, 1: its share beyond the model"),
     # Trajectory guider (spec section 7).
     _p("GUID_SIGMA1", float, "1/s", 1e-3, 10.0, 0.1, "position spring sigma1 (eq. 64)"),

@@ -42,11 +42,25 @@ def test_the_other_controllers_hold_the_nominal_helix(controller):
     assert err[a["t"] >= 120.0].max() < 2.0
 
 
-def test_the_observer_beats_its_twin_in_scenario_one():
+@pytest.mark.parametrize("limit, factor", [(1, 1.0), (0, 0.5)])
+def test_the_observer_beats_its_twin_in_scenario_one(limit, factor):
+    # Bounding the law's output (CTRL_LIMIT 0) leaves the compensation its full authority: the
+    # observer then more than halves the error; bounding the share (1) it still lowers it.
     sc = get_scenario("I", disturbance_scale=0.0127)
-    rms = {c: metrics(fly(c, sc, V.PAPER_DT, duration=240.0))["rms_error_after_60s_m"]
-           for c in ("bsmc2", "do-bsmc2")}
-    assert rms["do-bsmc2"] < 0.5 * rms["bsmc2"]
+    rms = {c: metrics(fly(c, sc, V.PAPER_DT, duration=240.0, params={"CTRL_LIMIT": limit}))[
+        "rms_error_after_60s_m"] for c in ("bsmc2", "do-bsmc2")}
+    assert rms["do-bsmc2"] < factor * rms["bsmc2"]
+
+
+@pytest.mark.parametrize("scenario", ["II", "III"])
+def test_every_controller_without_the_observer_survives_the_uncertainty(scenario):
+    # With the law's share bounded (the default) the hull is never fought against its
+    # pendulum, and the eq. (67) uncertainty no longer costs the non-DO laws control.
+    sc = get_scenario(scenario, disturbance_scale=0.0127)
+    f = fly("bsmc2", sc, V.PAPER_DT, duration=300.0)
+    assert f.lost_control_at is None
+    err = np.linalg.norm(f.arrays()["p"] - f.arrays()["p_r"], axis=1)
+    assert err[-1] < 2.0
 
 
 def test_observer_sees_no_disturbance_where_there_is_none(nominal_do_bsmc2):
