@@ -26,8 +26,6 @@ A_TP, A_TS, A_MU, A_EL, A_ER, A_RU, A_RB = range(7)
 N_ACT = 7
 ACT_NAMES = ("T_p_N", "T_s_N", "mu_rad", "d_eL_rad", "d_eR_rad", "d_rU_rad", "d_rB_rad")
 
-# Virtual inputs of the allocation problem (paper eq. 10, spec section 4).
-VIRTUAL_NAMES = ("T_x", "T_z", "d_eL", "d_eR", "d_rU", "d_rB", "T_d")
 AXIS_NAMES = ("X", "Y", "Z", "L", "M", "N")
 
 

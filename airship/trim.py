@@ -149,7 +149,7 @@ class TrimResult:
         }
 
 
-def flight_state(profile: VehicleProfile, req: TrimRequest, roll: float, pitch: float,
+def flight_state(req: TrimRequest, roll: float, pitch: float,
                  alpha: float, beta: float) -> np.ndarray:
     """Plant state (14,) of the steady flight: heading north, rates of the steady turn."""
     va = req.airspeed
@@ -197,7 +197,7 @@ class _Problem:
     def equations(self, z) -> np.ndarray:
         """Scaled force balance (6) and the climb-rate condition."""
         (roll, pitch, alpha, beta), act = self.unpack(z)
-        x = flight_state(self.profile, self.req, roll, pitch, alpha, beta)
+        x = flight_state(self.req, roll, pitch, alpha, beta)
         force, _, _, _ = D.body_forces(x, act, np.zeros(3), np.zeros(3), self.P)
         bal = (force + self.dist) / self.scale
         r = frames.rotation_matrix(x[3:7])

@@ -209,9 +209,3 @@ def pack(profile: VehicleProfile) -> np.ndarray:
     if not np.all(np.isfinite(out)):
         raise ValueError(f"profile {profile.name!r} has a non-finite value")
     return out
-
-
-def total_thrust_max(profile: VehicleProfile) -> float:
-    """Largest |(T_x, T_z)| from both propellers, N."""
-    return 2.0 * max(abs(profile.thrust_min), abs(profile.thrust_max))
-

@@ -59,7 +59,7 @@ def _open_loop(profile: V.VehicleProfile, scale: float) -> dict:
     req = helix_request(profile, 0.0, PAPER_DISTURBANCE)
     res = trim(profile, req)
     sc = get_scenario("III", disturbance_scale=scale)
-    x0 = flight_state(profile, req, res.roll, res.pitch, res.alpha, res.beta)
+    x0 = flight_state(req, res.roll, res.pitch, res.alpha, res.beta)
     x0[:3] = sc.x0[:3]
     plant = Plant(profile, sc.env, x0, act0=np.array(res.act))
     t0 = time.perf_counter()

@@ -19,7 +19,7 @@ F_INJECTED = np.array([0.004, -0.005, 0.004, 0.0005, 0.001, 0.001])
 def trimmed_plant(env):
     prof = V.PAPER_DT
     res = trim(prof, TrimRequest(speed=20.0))
-    x = flight_state(prof, res.request, res.roll, res.pitch, res.alpha, res.beta)
+    x = flight_state(res.request, res.roll, res.pitch, res.alpha, res.beta)
     x[2] = -20000.0
     return Plant(prof, env, x, act0=np.array(res.act)), np.array(res.act)
 

@@ -52,6 +52,11 @@ def test_profiles_differ_only_where_the_spec_says():
         V.get_profile("blimp")
 
 
+def test_layouts_are_named_once():
+    assert len(S.STATE_NAMES) == S.N_STATE == S.X_AIR + 1
+    assert len(D.ACT_NAMES) == D.N_ACT == D.A_RB + 1
+
+
 def test_state_round_trip():
     st = State(p_n=(1.0, -2.0, -3.0), euler=(0.1, -0.2, 2.5), v_b=(18.0, 0.5, -0.2),
                w_b=(0.01, -0.02, 0.03), air_distance=7.0)

@@ -18,7 +18,7 @@ from sitl.plant import Plant
 
 def steady(profile, res):
     """nu_dot of the plant at the trimmed state and actuators (should vanish)."""
-    x = flight_state(profile, res.request, res.roll, res.pitch, res.alpha, res.beta)
+    x = flight_state(res.request, res.roll, res.pitch, res.alpha, res.beta)
     x[2] = -20000.0
     plant = Plant(profile, Environment(), x, act0=np.array(res.act))
     return plant, plant.derivatives()[S.NU]
