@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from airship import state as S
+from airship import mavlink as mav
 from airship import vehicle as V
 from autopilot.core import AutopilotCore, Measurement
 from params import table
@@ -52,6 +52,7 @@ class Flight:
     lost_control_at: float | None = None
     lost_reason: str = ""
     wall_s: float = 0.0
+    final_state: np.ndarray | None = None
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: np.asarray(getattr(self, k)) for k in (
@@ -59,17 +60,26 @@ class Flight:
             "v_w_hat", "v_w", "cmd", "saturated")}
 
 
-def measure(plant: Plant) -> Measurement:
-    """The autopilot's measurements from the plant's state (true values for now)."""
-    x = plant.x
-    va, alpha, beta = plant.air_data()
-    return Measurement(t=plant.t, p_n=x[S.PN].copy(), q=x[S.QUAT].copy(), v_b=x[S.VB].copy(),
-                       w_b=x[S.WB].copy(), airspeed=va, alpha=alpha, beta=beta)
+def measure(plant: Plant, wire: bool = False) -> Measurement:
+    """The autopilot's measurements of the plant; with ``wire``, as MAVLink delivers them."""
+    p_n, q, v_b, w_b, va, alpha, beta = plant.sensors()
+    if wire:
+        pkt = mav.wire_round_trip_measurement(mav.usec(plant.t), p_n, q, v_b, w_b, va, alpha,
+                                              beta)
+        return Measurement(**pkt.as_dict())
+    return Measurement(t=plant.t, p_n=p_n, q=q, v_b=v_b, w_b=w_b, airspeed=va, alpha=alpha,
+                       beta=beta)
 
 
 def fly(controller: str, scenario: Scenario, profile: V.VehicleProfile,
-        duration: float = 600.0, params: dict | None = None, progress=None) -> Flight:
-    """Fly ``scenario`` with the ready parameter set ``controller`` (``params`` overrides)."""
+        duration: float = 600.0, params: dict | None = None, progress=None,
+        wire: bool = False) -> Flight:
+    """Fly ``scenario`` with the ready parameter set ``controller`` (``params`` overrides).
+
+    With ``wire`` the measurements and commands take the float32 rounding of the MAVLink HIL
+    link (``airship.mavlink``), so the flight is the one SITL and autopilot fly as separate
+    processes in lockstep, to the bit.
+    """
     values = table.load_set(controller)
     if params:
         values = table.validated({**values, **params})
@@ -80,8 +90,10 @@ def fly(controller: str, scenario: Scenario, profile: V.VehicleProfile,
     f_true = scenario.env.scaled_disturbance
     t0 = time.perf_counter()
     for k in range(n + 1):
-        m = measure(plant)
+        m = measure(plant, wire)
         cmd = core.step(m)
+        if wire:
+            _, cmd = mav.wire_round_trip_actuators(mav.usec(m.t), cmd, profile)
         if k % RECORD_EVERY == 0:
             log = core.last
             rec.t.append(m.t)
@@ -114,6 +126,7 @@ def fly(controller: str, scenario: Scenario, profile: V.VehicleProfile,
         if k < n:
             plant.step(cmd)
     rec.wall_s = time.perf_counter() - t0
+    rec.final_state = plant.x.copy()
     return rec
 
 

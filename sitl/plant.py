@@ -252,6 +252,14 @@ class Plant:
                                         self.x[9] - vwb[2], self.P)
         return va, alpha, beta
 
+    def sensors(self) -> tuple:
+        """What the vehicle's sensors report now (true values, no noise yet):
+        ``(p_n, q, v_b, w_b, airspeed, alpha, beta)`` in m, -, m/s, rad/s, m/s, rad, rad."""
+        x = self.x
+        va, alpha, beta = self.air_data()
+        return (x[S.PN].copy(), x[S.QUAT].copy(), x[S.VB].copy(), x[S.WB].copy(), va, alpha,
+                beta)
+
     def derivatives(self) -> np.ndarray:
         """x_dot at the current state and actuator positions."""
         return derivatives(self.t, self.x, self.act, self.P, self.Minv, self.E, self.turb,

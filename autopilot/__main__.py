@@ -1,0 +1,44 @@
+"""``python -m autopilot``: the autopilot's HIL link in lockstep (docs/sitl-interface.md).
+
+Flies the paper's helix with a ready parameter set until the SITL goes quiet.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from airship import vehicle as V
+from airship.trajectory import Helix
+from autopilot.core import AutopilotCore
+from autopilot.hil import serve_hil
+from params import table
+
+SITL_PORT, HIL_PORT = 5501, 5502
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m autopilot", description=__doc__)
+    ap.add_argument("--vehicle", choices=list(V.PROFILES), default="paper-dt")
+    ap.add_argument("--controller", default="do-bsmc2", help="ready parameter set")
+    ap.add_argument("--instance", type=int, default=0, help="moves every port by 10 N")
+    ap.add_argument("--sitl-port", type=int, default=None)
+    ap.add_argument("--hil-port", type=int, default=None)
+    ap.add_argument("--idle-timeout", type=float, default=5.0)
+    args = ap.parse_args(argv)
+    if args.instance < 0:
+        ap.error(f"instance must be >= 0, got {args.instance}")
+    try:
+        values = table.load_set(args.controller)
+    except ValueError as exc:
+        ap.error(str(exc))
+    core = AutopilotCore(V.get_profile(args.vehicle), values, Helix())
+    sitl_port = args.sitl_port or SITL_PORT + 10 * args.instance
+    hil_port = args.hil_port or HIL_PORT + 10 * args.instance
+    print(json.dumps(serve_hil(core, hil_port, sitl_port, args.idle_timeout)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

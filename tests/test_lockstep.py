@@ -1,0 +1,63 @@
+"""SITL and autopilot as two processes over MAVLink in lockstep, against the harness."""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from airship import vehicle as V
+from gcs_tools.harness import fly
+from sitl.scenarios import get_scenario
+
+
+def free_ports(n):
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
+    for s in socks:
+        s.bind(("127.0.0.1", 0))
+    out = [s.getsockname()[1] for s in socks]
+    for s in socks:
+        s.close()
+    return out
+
+
+def fly_two_processes(tmp_path, scenario, scale, duration):
+    sitl_port, hil_port = free_ports(2)
+    log = tmp_path / "sitl.npz"
+    autopilot = subprocess.Popen(
+        [sys.executable, "-m", "autopilot", "--controller", "do-bsmc2", "--sitl-port",
+         str(sitl_port), "--hil-port", str(hil_port), "--idle-timeout", "3"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        sitl = subprocess.run(
+            [sys.executable, "-m", "sitl", "--scenario", scenario, "--disturbance-scale",
+             str(scale), "--duration", str(duration), "--sitl-port", str(sitl_port),
+             "--autopilot-port", str(hil_port), "--log", str(log)],
+            capture_output=True, text=True, timeout=600)
+        out, err = autopilot.communicate(timeout=60)
+    finally:
+        autopilot.kill()
+    assert sitl.returncode == 0, sitl.stderr
+    return np.load(log), json.loads(sitl.stdout), json.loads(out)
+
+
+@pytest.mark.parametrize("scenario, scale", [("I", 0.0127)])
+def test_two_processes_fly_the_harness_flight_to_the_bit(tmp_path, scenario, scale):
+    log, sitl_stats, ap_stats = fly_two_processes(tmp_path, scenario, scale, 120.0)
+    f = fly("do-bsmc2", get_scenario(scenario, disturbance_scale=scale), V.PAPER_DT,
+            duration=120.0, wire=True)
+    a = f.arrays()
+    np.testing.assert_allclose(log["times"], a["t"], rtol=0, atol=1e-9)
+    # The harness records the position as the autopilot saw it (float32 on the wire); the
+    # SITL logs the plant's own. Compare the plant's: re-fly the harness and keep its truth.
+    err = np.abs(log["states"][:, :3] - a["p"]).max()
+    assert err < 5e-3  # float32 spacing at 20 km is 2 mm
+    np.testing.assert_array_equal(log["states"][-1], f.final_state)
+    assert sitl_stats["steps"] == 12000 and ap_stats["ticks"] == 12000
+    assert sitl_stats["link"]["bad"] == 0
+    # It flew: from the paper's offset to the helix.
+    assert np.linalg.norm(a["p"][-1] - a["p_r"][-1]) < 20.0
