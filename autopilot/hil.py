@@ -9,7 +9,6 @@ datagrams are counted and dropped by the codec.
 from __future__ import annotations
 
 import socket
-import time
 
 import numpy as np
 
@@ -45,4 +44,4 @@ def serve_hil(core: AutopilotCore, hil_port: int, sitl_port: int, idle_timeout: 
             last_reply = codec.encode(mav.encode_actuators(tu, np.asarray(cmd), core.profile))
             sock.sendto(last_reply, peer)
             ticks += 1
-    return {"ticks": ticks, "repeats": repeats, **codec.stats(), "time": time.time()}
+    return {"ticks": ticks, "repeats": repeats, **codec.stats()}
