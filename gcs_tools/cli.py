@@ -130,6 +130,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--json", action="store_true", help="print JSON")
 
+    sub.add_parser("sitl", help="the SITL HIL server (python -m sitl; --help for options)",
+                   add_help=False)
+    sub.add_parser("autopilot", help="the autopilot process (python -m autopilot)",
+                   add_help=False)
+
     p = sub.add_parser("demo", help="the main job of `make demo`")
     p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
     p.add_argument("--vehicle", type=_vehicle, default="paper-dt")
@@ -217,6 +222,14 @@ def cmd_authority(args) -> int:
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] in ("sitl", "autopilot"):
+        # The processes own their options; `airship sitl ...` is `python -m sitl ...`.
+        if argv[0] == "sitl":
+            from sitl.__main__ import main as process_main
+        else:
+            from autopilot.__main__ import main as process_main
+        return process_main(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command == "trim":

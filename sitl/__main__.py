@@ -23,11 +23,15 @@ def main(argv=None) -> int:
     ap.add_argument("--sitl-port", type=int, default=None)
     ap.add_argument("--autopilot-port", type=int, default=None)
     ap.add_argument("--log", default=None, help="write times and states (npz) here")
+    ap.add_argument("--give-up-after", type=float, default=30.0,
+                    help="seconds without an answer before the SITL stops (default 30)")
     args = ap.parse_args(argv)
     if not (args.duration > 0.0):
         ap.error(f"duration must be > 0, got {args.duration}")
     if args.instance < 0:
         ap.error(f"instance must be >= 0, got {args.instance}")
+    if not (args.give_up_after > 0.0):
+        ap.error(f"give-up time must be > 0, got {args.give_up_after}")
     try:
         sc = get_scenario(args.scenario, disturbance_scale=args.disturbance_scale)
     except ValueError as exc:
@@ -37,7 +41,8 @@ def main(argv=None) -> int:
     ap_port = args.autopilot_port or ap_port
     try:
         times, states, stats = serve_lockstep(V.get_profile(args.vehicle), sc, args.duration,
-                                              sitl_port, ap_port)
+                                              sitl_port, ap_port,
+                                              give_up_after=args.give_up_after)
     except LinkLost as exc:
         print(f"sitl: {exc}", file=sys.stderr)
         return 1

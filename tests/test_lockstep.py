@@ -61,3 +61,26 @@ def test_two_processes_fly_the_harness_flight_to_the_bit(tmp_path, scenario, sca
     assert sitl_stats["link"]["bad"] == 0
     # It flew: from the paper's offset to the helix.
     assert np.linalg.norm(a["p"][-1] - a["p_r"][-1]) < 20.0
+
+
+@pytest.mark.parametrize("args, words", [
+    (["sitl", "--duration", "-1"], "duration must be > 0"),
+    (["sitl", "--scenario", "IV"], "invalid choice: 'IV'"),
+    (["sitl", "--disturbance-scale", "-2"], "disturbance scale must be a number >= 0"),
+    (["sitl", "--instance", "-1"], "instance must be >= 0"),
+    (["autopilot", "--controller", "pid"], "no parameter set 'pid'"),
+    (["autopilot", "--vehicle", "blimp"], "invalid choice: 'blimp'"),
+])
+def test_the_processes_refuse_bad_arguments(args, words):
+    run = subprocess.run([sys.executable, "-m", "gcs_tools.cli", *args], capture_output=True,
+                         text=True, timeout=120)
+    assert run.returncode == 2 and words in run.stderr
+
+
+def test_the_sitl_gives_up_cleanly_without_an_autopilot(tmp_path):
+    sitl_port, hil_port = free_ports(2)
+    run = subprocess.run(
+        [sys.executable, "-m", "sitl", "--duration", "1", "--sitl-port", str(sitl_port),
+         "--autopilot-port", str(hil_port), "--give-up-after", "1"],
+        capture_output=True, text=True, timeout=120)
+    assert run.returncode == 1 and "no answer from the autopilot" in run.stderr
