@@ -12,6 +12,7 @@ import sys
 from airship import vehicle as V
 from airship.trajectory import Helix
 from autopilot.core import AutopilotCore
+from autopilot.gcs import GCS_PORT, GcsLink
 from autopilot.hil import serve_hil
 from params import table
 
@@ -26,6 +27,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sitl-port", type=int, default=None)
     ap.add_argument("--hil-port", type=int, default=None)
     ap.add_argument("--idle-timeout", type=float, default=5.0)
+    ap.add_argument("--gcs-port", type=int, default=None,
+                    help="where the ground-station link sends (default 14550 + 10 N)")
     args = ap.parse_args(argv)
     if args.instance < 0:
         ap.error(f"instance must be >= 0, got {args.instance}")
@@ -36,7 +39,12 @@ def main(argv=None) -> int:
     core = AutopilotCore(V.get_profile(args.vehicle), values, Helix())
     sitl_port = args.sitl_port or SITL_PORT + 10 * args.instance
     hil_port = args.hil_port or HIL_PORT + 10 * args.instance
-    print(json.dumps(serve_hil(core, hil_port, sitl_port, args.idle_timeout)))
+    gcs = GcsLink(core, args.gcs_port or GCS_PORT + 10 * args.instance)
+    try:
+        stats = serve_hil(core, hil_port, sitl_port, args.idle_timeout, gcs=gcs)
+    finally:
+        gcs.close()
+    print(json.dumps({**stats, "param_sets_refused": gcs.refused}))
     return 0
 
 
