@@ -25,8 +25,12 @@ class Ground:
         self.vehicle = None
 
     def recv(self, seconds, want=None):
+        """Messages (of type ``want``) until ``seconds`` pass, or 0.5 s after the last one."""
         out, end = [], time.monotonic() + seconds
+        last = time.monotonic()
         while time.monotonic() < end:
+            if out and time.monotonic() - last > 0.5:
+                break
             try:
                 data, addr = self.sock.recvfrom(65536)
             except socket.timeout:
@@ -35,6 +39,7 @@ class Ground:
             for m in self.codec.decode(data):
                 if want is None or m.get_type() == want:
                     out.append(m)
+                    last = time.monotonic()
         return out
 
     def send(self, msg):
