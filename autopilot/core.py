@@ -136,9 +136,12 @@ class AutopilotCore:
         self.w_u = 1.0 / np.array(ranges if prof.diff_thrust else ranges[1:])
         self.w_v = 1.0 / np.array([p["ALLOC_W_X"], p["ALLOC_W_Z"], p["ALLOC_W_L"],
                                    p["ALLOC_W_M"], p["ALLOC_W_N"]])
-        if old is None or (old["ALLOC_GAMMA"], old["ALLOC_ITER"]) != (p["ALLOC_GAMMA"],
-                                                                     p["ALLOC_ITER"]):
-            self.alloc = ActiveSetAllocator(gamma=p["ALLOC_GAMMA"], max_iter=p["ALLOC_ITER"])
+        keys = ("ALLOC_GAMMA", "ALLOC_ITER", "ALLOC_W_X", "ALLOC_W_Z", "ALLOC_W_L", "ALLOC_W_M",
+                "ALLOC_W_N")
+        if old is None or any(old[k] != p[k] for k in keys):
+            # Weights checked once here, not on every tick; the warm start restarts.
+            self.alloc = ActiveSetAllocator(gamma=p["ALLOC_GAMMA"], max_iter=p["ALLOC_ITER"],
+                                            W_u=self.w_u, W_v=self.w_v)
 
     # -----------------------------------------------------------------------------------------
     def step(self, m: Measurement) -> np.ndarray:
@@ -239,17 +242,17 @@ class AutopilotCore:
                       + list(np.minimum(prof.surf_max, u0[D.A_EL:] + step)))
         u_p = np.clip(np.zeros(D.N_ACT), lo, hi)  # rest: no thrust, no tilt, surfaces centred
         if prof.diff_thrust:
-            res = self.alloc.solve(jac, v, lo, hi, u_p=u_p, W_u=self.w_u, W_v=self.w_v)
+            res = self.alloc.solve(jac, v, lo, hi, u_p=u_p)
             cmd = res.u.copy()
         else:  # T_p = T_s = T: one column for both
             tied = np.column_stack([jac[:, 0] + jac[:, 1], jac[:, 2:]])
             keep = [0] + list(range(2, D.N_ACT))
-            res = self.alloc.solve(tied, v, lo[keep], hi[keep], u_p=u_p[keep], W_u=self.w_u,
-                                   W_v=self.w_v)
+            res = self.alloc.solve(tied, v, lo[keep], hi[keep], u_p=u_p[keep])
             cmd = np.concatenate([[res.u[0], res.u[0]], res.u[1:]])
         achieved = np.array(D.f_control(cmd, qbar, self.P))
         # Saturated: an actuator at a position limit (rate limits and the tilt trust region
         # bind on most ticks while the commands move, and are not counted).
-        at_limit = (np.any(cmd[:2] >= prof.thrust_max) or np.any(cmd[:2] <= prof.thrust_min)
-                    or abs(cmd[D.A_MU]) >= tilt or np.any(np.abs(cmd[D.A_EL:]) >= prof.surf_max))
-        return cmd, achieved, bool(at_limit)
+        c = cmd.tolist()
+        at_limit = (max(c[0], c[1]) >= prof.thrust_max or min(c[0], c[1]) <= prof.thrust_min
+                    or abs(c[D.A_MU]) >= tilt or max(map(abs, c[D.A_EL:])) >= prof.surf_max)
+        return cmd, achieved, at_limit
