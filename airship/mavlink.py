@@ -79,6 +79,19 @@ MSG_ID_AIRSPEED = dialect.MAVLINK_MSG_ID_AIRSPEED
 MSG_ID_HIL_ACTUATOR_CONTROLS = dialect.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
 
 
+SITL_PORT = 5501
+"""UDP port the SITL listens on (plus 10 per instance)."""
+AUTOPILOT_PORT = 5502
+"""UDP port the autopilot's HIL link listens on (plus 10 per instance)."""
+
+
+def hil_ports(instance: int) -> tuple[int, int]:
+    """(SITL port, autopilot HIL port) of instance N, on 127.0.0.1."""
+    if instance < 0:
+        raise ValueError(f"instance must be >= 0, got {instance}")
+    return SITL_PORT + 10 * instance, AUTOPILOT_PORT + 10 * instance
+
+
 STATUSTEXT_LEN = 50
 """Characters in one STATUSTEXT chunk (char[50])."""
 

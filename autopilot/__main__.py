@@ -9,14 +9,13 @@ import argparse
 import json
 import sys
 
+from airship import mavlink as mav
 from airship import vehicle as V
 from airship.trajectory import Helix
 from autopilot.core import AutopilotCore
 from autopilot.gcs import GCS_PORT, GcsLink
 from autopilot.hil import serve_hil
 from params import table
-
-SITL_PORT, HIL_PORT = 5501, 5502
 
 
 def main(argv=None) -> int:
@@ -37,8 +36,9 @@ def main(argv=None) -> int:
     except ValueError as exc:
         ap.error(str(exc))
     core = AutopilotCore(V.get_profile(args.vehicle), values, Helix())
-    sitl_port = args.sitl_port or SITL_PORT + 10 * args.instance
-    hil_port = args.hil_port or HIL_PORT + 10 * args.instance
+    sitl_port, hil_port = mav.hil_ports(args.instance)
+    sitl_port = args.sitl_port or sitl_port
+    hil_port = args.hil_port or hil_port
     gcs = GcsLink(core, args.gcs_port or GCS_PORT + 10 * args.instance)
     try:
         stats = serve_hil(core, hil_port, sitl_port, args.idle_timeout, gcs=gcs)

@@ -86,7 +86,7 @@ class GcsLink:
             index = msg.param_index
             if index < 0:
                 name = _name(msg.param_id)
-                index = next((i for i, p in enumerate(table.TABLE) if p.name == name), -1)
+                index = table.INDEX.get(name, -1)
             if 0 <= index < len(table.TABLE):
                 self._send([self._value(index)], to=addr)
             else:
@@ -98,7 +98,7 @@ class GcsLink:
             self._set(_name(msg.param_id), msg.param_value)
 
     def _set(self, name: str, value: float) -> None:
-        index = next((i for i, p in enumerate(table.TABLE) if p.name == name), None)
+        index = table.INDEX.get(name)
         if index is None:
             self.refused += 1
             self._send(self.codec.statustext(mav.dialect.MAV_SEVERITY_WARNING,

@@ -123,6 +123,8 @@ TABLE: tuple[Param, ...] = (
 )
 
 BY_NAME: dict[str, Param] = {p.name: p for p in TABLE}
+INDEX: dict[str, int] = {p.name: i for i, p in enumerate(TABLE)}
+"""Each parameter's position in the table: its MAVLink param_index."""
 if len(BY_NAME) != len(TABLE):
     raise RuntimeError("duplicate parameter name in the table")
 

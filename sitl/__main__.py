@@ -8,9 +8,10 @@ import sys
 
 import numpy as np
 
+from airship import mavlink as mav
 from airship import vehicle as V
 from sitl.scenarios import NAMES, get_scenario
-from sitl.server import LinkLost, ports, serve_lockstep
+from sitl.server import LinkLost, serve_lockstep
 
 
 def main(argv=None) -> int:
@@ -36,7 +37,7 @@ def main(argv=None) -> int:
         sc = get_scenario(args.scenario, disturbance_scale=args.disturbance_scale)
     except ValueError as exc:
         ap.error(str(exc))
-    sitl_port, ap_port = ports(args.instance)
+    sitl_port, ap_port = mav.hil_ports(args.instance)
     sitl_port = args.sitl_port or sitl_port
     ap_port = args.autopilot_port or ap_port
     try:

@@ -20,19 +20,6 @@ from airship.vehicle import VehicleProfile
 from sitl.plant import Plant
 from sitl.scenarios import Scenario
 
-SITL_PORT = 5501
-"""UDP port the SITL listens on (plus 10 per instance)."""
-AUTOPILOT_PORT = 5502
-"""UDP port the autopilot's HIL link listens on (plus 10 per instance)."""
-
-
-def ports(instance: int) -> tuple[int, int]:
-    """(SITL port, autopilot HIL port) of instance N."""
-    if instance < 0:
-        raise ValueError(f"instance must be >= 0, got {instance}")
-    return SITL_PORT + 10 * instance, AUTOPILOT_PORT + 10 * instance
-
-
 @dataclass
 class ServerStats:
     steps: int = 0
