@@ -1,51 +1,187 @@
-"""``python -m autopilot``: the autopilot's HIL link in lockstep (docs/sitl-interface.md).
+"""``airship autopilot`` / ``python -m autopilot``: the autopilot process.
 
-Flies the paper's helix with a ready parameter set until the SITL goes quiet.
+Talks HIL to the SITL (docs/sitl-interface.md), MAVLink to ground stations on UDP 14550 (plus
+10 per instance) and publishes telemetry over Zenoh (docs/telemetry.md). Parameters start at
+the table's defaults, overlaid by the ready set ``--controller`` (or ``--defaults FILE``), then
+by the values stored by earlier PARAM_SETs in ``--state-dir`` (as ArduPilot's defaults file
+and EEPROM); ``--wipe`` forgets the stored values and the mission. It boots disarmed in HOLD.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import signal
 import sys
+from pathlib import Path
 
 from airship import mavlink as mav
 from airship import vehicle as V
-from airship.trajectory import Helix
-from autopilot.core import AutopilotCore
-from autopilot.gcs import GCS_PORT, GcsLink
-from autopilot.hil import serve_hil
+from autopilot import store
+from autopilot.gcs import GCS_LISTEN_PORT, GCS_PORT, GcsLink, mode_number
+from autopilot.hil import Autopilot
+from autopilot.vehicle import REFERENCES, Vehicle
 from params import table
 
+PARAMS_FILE = "params.json"
+MISSION_FILE = "mission.json"
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m autopilot", description=__doc__)
+
+def default_state_dir(instance: int) -> Path:
+    base = os.environ.get("XDG_STATE_HOME") or os.path.expanduser("~/.local/state")
+    return Path(base) / "airship" / f"instance-{instance}"
+
+
+class ParamStore:
+    """The values set over MAVLink, kept across restarts (atomic, crash-safe)."""
+
+    def __init__(self, path: Path, start: dict):
+        self.path = path
+        self.start = dict(start)
+        data, self.note = store.load_last_good(path, "params")
+        self.saved: dict = {}
+        self.refused: list[str] = []
+        for name, value in (data or {}).items():
+            try:
+                self.saved[name] = table.BY_NAME[name].check(value)
+            except KeyError:
+                self.refused.append(f"stored parameter {name!r} no longer exists")
+            except ValueError as exc:
+                self.refused.append(f"stored {exc}")
+
+    def values(self) -> dict:
+        return {**self.start, **self.saved}
+
+    def save(self, params: dict) -> None:
+        self.saved = {k: v for k, v in params.items() if self.start.get(k) != v}
+        store.save(self.path, "params", self.saved)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m autopilot", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--vehicle", choices=list(V.PROFILES), default="paper-dt")
-    ap.add_argument("--controller", default="do-bsmc2", help="ready parameter set")
+    ap.add_argument("--controller", default="do-bsmc2", help="ready parameter set (defaults)")
+    ap.add_argument("--defaults", default=None, help="a NAME VALUE file of defaults instead")
+    ap.add_argument("--reference", choices=REFERENCES, default="mission",
+                    help="what AUTO flies: the uploaded mission, or the paper's helix (eq. 66)")
     ap.add_argument("--instance", type=int, default=0, help="moves every port by 10 N")
     ap.add_argument("--sitl-port", type=int, default=None)
     ap.add_argument("--hil-port", type=int, default=None)
-    ap.add_argument("--idle-timeout", type=float, default=5.0)
     ap.add_argument("--gcs-port", type=int, default=None,
                     help="where the ground-station link sends (default 14550 + 10 N)")
+    ap.add_argument("--gcs-listen-port", type=int, default=None,
+                    help="where it listens for stations (default 14555 + 10 N)")
+    ap.add_argument("--idle-timeout", type=float, default=None,
+                    help="exit when the SITL has been quiet this long (default: never)")
+    ap.add_argument("--state-dir", default=None,
+                    help="stored parameters and mission (default ~/.local/state/airship/...)")
+    ap.add_argument("--wipe", action="store_true", help="forget stored parameters and mission")
+    ap.add_argument("--arm", action="store_true", help="arm at the first sensor data")
+    ap.add_argument("--mode", default=None, help="start in this mode (MANUAL, HOLD, AUTO)")
+    ap.add_argument("--realtime", action="store_true",
+                    help="run the control task on the monotonic clock, not the SITL's packets")
+    ap.add_argument("--speedup", type=float, default=1.0, help="real-time mode's speed-up")
+    ap.add_argument("--telemetry", choices=("on", "off"), default="on", help="Zenoh fan-out")
+    ap.add_argument("--zenoh-config", default=None, help="a Zenoh json5 config file")
+    return ap
+
+
+def main(argv=None) -> int:
+    ap = build_parser()
     args = ap.parse_args(argv)
     if args.instance < 0:
         ap.error(f"instance must be >= 0, got {args.instance}")
+    if not (args.speedup > 0.0 and args.speedup < 1e4):
+        ap.error(f"speedup must be in (0, 10000), got {args.speedup}")
+    if args.idle_timeout is not None and not args.idle_timeout > 0.0:
+        ap.error(f"idle timeout must be > 0, got {args.idle_timeout}")
     try:
-        values = table.load_set(args.controller)
+        if args.defaults:
+            start = table.validated(table.parse_parm(Path(args.defaults).read_text()))
+        else:
+            start = table.load_set(args.controller)
+    except OSError as exc:
+        ap.error(f"cannot read defaults file {args.defaults}: {exc.strerror}")
     except ValueError as exc:
         ap.error(str(exc))
-    core = AutopilotCore(V.get_profile(args.vehicle), values, Helix())
+    mode = None
+    if args.mode is not None:
+        try:
+            mode = mode_number(args.mode)
+        except ValueError as exc:
+            ap.error(str(exc))
+
+    state_dir = Path(args.state_dir) if args.state_dir else default_state_dir(args.instance)
+    if args.wipe:
+        for name in (PARAMS_FILE, MISSION_FILE):
+            for p in (state_dir / name, store.previous(state_dir / name)):
+                p.unlink(missing_ok=True)
+    params = ParamStore(state_dir / PARAMS_FILE, start)
+    vehicle = Vehicle(V.get_profile(args.vehicle), params.values(), reference=args.reference)
+    for text in ([params.note] if params.note else []) + params.refused:
+        vehicle.events.append((mav.MAV_SEVERITY_WARNING, f"Params: {text}"))
+        print(f"autopilot: {text}", file=sys.stderr)
+
+    missions = _mission_server(state_dir / MISSION_FILE, vehicle)
+    vehicle.notes = list(vehicle.events)  # what the stores said, for every station to hear
     sitl_port, hil_port = mav.hil_ports(args.instance)
-    sitl_port = args.sitl_port or sitl_port
-    hil_port = args.hil_port or hil_port
-    gcs = GcsLink(core, args.gcs_port or GCS_PORT + 10 * args.instance)
+    listen = (GCS_LISTEN_PORT + 10 * args.instance if args.gcs_listen_port is None
+              else args.gcs_listen_port)
     try:
-        stats = serve_hil(core, hil_port, sitl_port, args.idle_timeout, gcs=gcs)
+        gcs = GcsLink(vehicle, args.gcs_port or GCS_PORT + 10 * args.instance, listen,
+                      on_param_change=params.save, missions=missions)
+    except OSError as exc:
+        print(f"autopilot: cannot bind UDP port {listen}: {exc.strerror}", file=sys.stderr)
+        return 2
+    telemetry = _telemetry(args) if args.telemetry == "on" else None
+    loop = Autopilot(vehicle, gcs, args.hil_port or hil_port, args.sitl_port or sitl_port,
+                     telemetry=telemetry, realtime=args.realtime, speedup=args.speedup)
+    if mode is not None:
+        ok, why = vehicle.set_mode(mode)
+        if not ok:
+            print(f"autopilot: --mode {args.mode}: {why}", file=sys.stderr)
+            return 2
+    if args.arm:
+        vehicle.arm_at_first_data = True
+
+    def _stop(signum, frame):
+        loop.stop = True
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    try:
+        stats = loop.run(args.idle_timeout)
     finally:
+        loop.close()
         gcs.close()
+        if telemetry is not None:
+            telemetry.close()
     print(json.dumps({**stats, "param_sets_refused": gcs.refused}))
     return 0
+
+
+def _mission_server(path: Path, vehicle: Vehicle):
+    """The mission protocol, with the stored mission in force from the start."""
+    from autopilot.mission_protocol import MissionServer
+
+    server = MissionServer(str(path), on_change=vehicle.set_mission,
+                           statustext=lambda severity, text: vehicle.events.append(
+                               (severity, text)), on_current=vehicle.set_current)
+    vehicle.set_mission(server.items, server.current)
+    return server
+
+
+def _telemetry(args):
+    try:
+        from airship import zenoh_link
+        from autopilot.telemetry import Telemetry
+    except ImportError:
+        return None
+    ep = zenoh_link.endpoints(args.instance)
+    session = zenoh_link.open_session(listen=[ep["autopilot"]], config_file=args.zenoh_config)
+    return Telemetry(sysid=1, session=session)
 
 
 if __name__ == "__main__":

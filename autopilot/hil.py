@@ -1,61 +1,236 @@
-"""The autopilot's HIL link: sensors in, actuator commands out, over UDP (lockstep).
+"""The autopilot's main loop: the HIL link to the SITL, a fixed-rate scheduler, the GCS link.
 
-Each sensor datagram from the SITL is one tick: decode, run the core with the packet's time,
-answer with HIL_ACTUATOR_CONTROLS echoing that time. A repeated datagram (the SITL resends when
-an answer is lost) is answered again with the same command, without ticking twice. Malformed
-datagrams are counted and dropped by the codec.
+Tasks and their rates (parameters, Hz of simulated time):
+
+- **control** (SCHED_CTRL_HZ): guidance, observers, attitude and velocity laws and allocation,
+  one :meth:`Vehicle.step`; between ticks the last command is held (zero-order hold);
+- **telemetry** (SCHED_TELEM_HZ): Zenoh topics, decimated by the publisher;
+- **ground station**: streams on the wall clock (``autopilot.gcs``), polled after every tick
+  and whenever the loop waits.
+
+Two clocks:
+
+- **lockstep** (default): each sensor datagram from the SITL is one scheduler step at the
+  packet's time; the answer is HIL_ACTUATOR_CONTROLS echoing that time. A repeated datagram
+  (the SITL resends when an answer is lost, and while it holds the initial state until the
+  vehicle arms) gets the same answer without ticking twice, unless the vehicle armed since.
+- **real time** (``realtime=True``): the control task runs on the monotonic clock at
+  SCHED_CTRL_HZ times ``speedup`` with the latest measurement (a tick without a new
+  measurement holds the command); the scheduler keeps jitter (start against schedule) and
+  overrun statistics.
+
+The SITL link is watched on the wall clock: quiet for FS_TIMEOUT s, the vehicle enters its
+failsafe (STATUSTEXT, HEARTBEAT state CRITICAL); the next sensor packet ends it.
 """
 
 from __future__ import annotations
 
 import select
 import socket
+import time
+from collections import deque
 
 import numpy as np
 
 from airship import mavlink as mav
-from autopilot.core import AutopilotCore, Measurement
+from autopilot.core import Measurement
+from autopilot.vehicle import MODES, Vehicle
 
 
-def serve_hil(core: AutopilotCore, hil_port: int, sitl_port: int, idle_timeout: float = 5.0,
-              max_ticks: int | None = None, gcs=None) -> dict:
-    """Answer the SITL until it has been quiet for ``idle_timeout`` s; returns counters.
+class LoopStats:
+    """Cycle time of the control task and, in real time, the start jitter; in microseconds."""
 
-    ``gcs`` (a :class:`autopilot.gcs.GcsLink`) is served after every tick and while waiting.
-    """
-    codec = mav.Codec(src_system=1, src_component=1)
-    peer = ("127.0.0.1", sitl_port)
-    last_tu, last_reply = None, b""
-    ticks = repeats = 0
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(("127.0.0.1", hil_port))
-        sock.setblocking(False)
-        waited, t_now = 0.0, 0.0
-        while max_ticks is None or ticks < max_ticks:
-            ready, _, _ = select.select([sock] + ([gcs] if gcs else []), [], [], 0.1)
-            if gcs is not None:
-                gcs.poll(t_now)
-            if sock not in ready:
-                waited += 0.1
-                if waited >= idle_timeout:
-                    break
-                continue
-            waited = 0.0
+    def __init__(self, keep: int = 20000):
+        self.cycle_us: deque = deque(maxlen=keep)
+        self.jitter_us: deque = deque(maxlen=keep)
+        self.ticks = 0
+        self.holds = 0
+        self.repeats = 0
+        self.overruns = 0
+
+    @staticmethod
+    def _pct(values, q) -> float:
+        return float(np.percentile(np.fromiter(values, float), q)) if values else 0.0
+
+    def summary(self) -> dict:
+        out = {"ticks": self.ticks, "holds": self.holds, "repeats": self.repeats,
+               "overruns": self.overruns,
+               "cycle_us_p50": self._pct(self.cycle_us, 50),
+               "cycle_us_p99": self._pct(self.cycle_us, 99),
+               "cycle_us_max": max(self.cycle_us, default=0.0)}
+        if self.jitter_us:
+            out.update(jitter_us_p50=self._pct(self.jitter_us, 50),
+                       jitter_us_p99=self._pct(self.jitter_us, 99),
+                       jitter_us_max=max(self.jitter_us))
+        return out
+
+
+def _measurement(pkt) -> Measurement:
+    return Measurement(**pkt.as_dict())
+
+
+class Autopilot:
+    """The loop's state: vehicle, links, scheduler. :meth:`run` until the SITL stays away."""
+
+    def __init__(self, vehicle: Vehicle, gcs, hil_port: int, sitl_port: int,
+                 telemetry=None, realtime: bool = False, speedup: float = 1.0):
+        self.vehicle = vehicle
+        self.gcs = gcs
+        self.telemetry = telemetry
+        self.realtime = realtime
+        self.speedup = speedup
+        self.codec = mav.Codec(src_system=1, src_component=1)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", hil_port))
+        self.sock.setblocking(False)
+        self.peer = ("127.0.0.1", sitl_port)
+        self.stats = LoopStats()
+        self.last_tu: int | None = None
+        self.last_armed = False
+        self.last_reply = b""
+        self.next_ctrl = -1.0
+        self.last_packet_wall: float | None = None
+        self.latest: Measurement | None = None
+        self.fresh = False
+        self.stop = False
+
+    def close(self) -> None:
+        self.sock.close()
+
+    # -- one scheduler step ------------------------------------------------------------------
+    def _control(self, m: Measurement, now_wall: float) -> np.ndarray:
+        """The control task at measurement ``m``: tick when due, else hold."""
+        v = self.vehicle
+        rate = v.params["SCHED_CTRL_HZ"]
+        if self.realtime or m.t >= self.next_ctrl - 1e-6 or v.armed != self.last_armed:
+            c0 = time.perf_counter()
+            cmd = v.step(m)
+            self.stats.cycle_us.append((time.perf_counter() - c0) * 1e6)
+            self.stats.ticks += 1
+            self.next_ctrl = m.t + 1.0 / rate
+            if self.gcs is not None:
+                self.gcs.load = self.stats.cycle_us[-1] * 1e-6 * rate * (
+                    self.speedup if self.realtime else 1.0)
+        else:
+            v.last_m = m
+            cmd = v.cmd
+            self.stats.holds += 1
+        if self.telemetry is not None and v.last is not None:
+            self.telemetry.publish(m.t, m, v.last, self.status(), self.stats_for_telemetry())
+        return cmd
+
+    def status(self) -> dict:
+        v = self.vehicle
+        return {"mode": MODES[v.mode], "armed": v.armed, "failsafe": v.failsafe,
+                "mission_current": v.mission_current, "mission_count": len(v.mission)}
+
+    def stats_for_telemetry(self) -> dict:
+        s = self.stats
+        last = s.cycle_us[-1] if s.cycle_us else 0.0
+        return {"ticks": s.ticks, "holds": s.holds, "overruns": s.overruns, "cycle_us": last,
+                "jitter_us": s.jitter_us[-1] if s.jitter_us else 0.0}
+
+    def _reply(self, tu: int, cmd) -> None:
+        self.last_reply = self.codec.encode(mav.encode_actuators(
+            tu, np.asarray(cmd), self.vehicle.profile, lockstep=not self.realtime,
+            armed=self.vehicle.armed))
+        self.last_tu, self.last_armed = tu, self.vehicle.armed
+        try:
+            self.sock.sendto(self.last_reply, self.peer)
+        except OSError:
+            pass
+
+    def _receive(self, now_wall: float) -> None:
+        """Every sensor datagram waiting; in lockstep each new one is a scheduler step."""
+        while True:
             try:
-                data, _ = sock.recvfrom(65536)
+                data, _ = self.sock.recvfrom(65536)
             except (BlockingIOError, InterruptedError):
-                continue
-            pkt = mav.decode_sensors(codec.decode(data))
+                return
+            except OSError:
+                return
+            pkt = mav.decode_sensors(self.codec.decode(data))
             if pkt is None:
                 continue
+            self._link_alive(now_wall)
             tu = mav.usec(pkt.t)
-            if tu == last_tu:
-                repeats += 1
-                sock.sendto(last_reply, peer)
+            if self.realtime:
+                self.latest, self.fresh = _measurement(pkt), True
                 continue
-            cmd = core.step(Measurement(**pkt.as_dict()))
-            last_tu, t_now = tu, pkt.t
-            last_reply = codec.encode(mav.encode_actuators(tu, np.asarray(cmd), core.profile))
-            sock.sendto(last_reply, peer)
-            ticks += 1
-    return {"ticks": ticks, "repeats": repeats, **codec.stats()}
+            if tu == self.last_tu and self.vehicle.armed == self.last_armed:
+                self.stats.repeats += 1
+                try:
+                    self.sock.sendto(self.last_reply, self.peer)
+                except OSError:
+                    pass
+                continue
+            m = _measurement(pkt)
+            self._reply(tu, self._control(m, now_wall))
+            if self.gcs is not None:
+                self.gcs.poll(m.t)
+
+    def _link_alive(self, now_wall: float) -> None:
+        v = self.vehicle
+        if v.failsafe and self.last_packet_wall is not None:
+            v.set_failsafe(False, f"SITL link back after {now_wall - self.last_packet_wall:.1f}"
+                                  " s: failsafe cleared")
+        self.last_packet_wall = now_wall
+
+    def _watch_link(self, now_wall: float) -> None:
+        v = self.vehicle
+        if self.last_packet_wall is None or v.failsafe:
+            return
+        quiet = now_wall - self.last_packet_wall
+        if quiet > v.params["FS_TIMEOUT"]:
+            v.set_failsafe(True, f"Failsafe: no data from the SITL for {quiet:.1f} s")
+
+    # -- the loop ----------------------------------------------------------------------------
+    def run(self, idle_timeout: float | None = None, max_ticks: int | None = None) -> dict:
+        """Serve until the SITL has been quiet ``idle_timeout`` s (None: until :attr:`stop`)."""
+        start = time.monotonic()
+        period = None
+        next_tick = None
+        waits = [self.sock] + ([self.gcs] if self.gcs is not None else [])
+        while not self.stop and (max_ticks is None or self.stats.ticks < max_ticks):
+            now = time.monotonic()
+            if self.realtime:
+                period = 1.0 / (self.vehicle.params["SCHED_CTRL_HZ"] * self.speedup)
+                if next_tick is None:
+                    next_tick = now + period
+                timeout = max(0.0, min(0.02, next_tick - now))
+            else:
+                timeout = 0.02
+            try:
+                ready, _, _ = select.select(waits, [], [], timeout)
+            except InterruptedError:
+                continue
+            now = time.monotonic()
+            if self.sock in ready:
+                self._receive(now)
+            if self.realtime and now >= next_tick:
+                self._realtime_tick(now, next_tick, period)
+                next_tick += period
+                if now - next_tick > period:  # fell behind by more than a period: skip
+                    self.stats.overruns += 1
+                    next_tick = now + period
+            if self.gcs is not None:
+                self.gcs.poll()
+            self._watch_link(now)
+            quiet_since = self.last_packet_wall if self.last_packet_wall is not None else start
+            if idle_timeout is not None and now - quiet_since > idle_timeout:
+                break
+        return {**self.stats.summary(), **self.codec.stats()}
+
+    def _realtime_tick(self, now: float, scheduled: float, period: float) -> None:
+        self.stats.jitter_us.append((now - scheduled) * 1e6)
+        if self.latest is None:
+            return
+        if not self.fresh:
+            self.stats.holds += 1
+            return
+        self.fresh = False
+        m = self.latest
+        cmd = self._control(m, now)
+        if self.stats.cycle_us and self.stats.cycle_us[-1] * 1e-6 > period:
+            self.stats.overruns += 1
+        self._reply(mav.usec(m.t), cmd)

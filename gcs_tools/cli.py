@@ -1,8 +1,10 @@
 """The ``airship`` command.
 
 Subcommands: ``trim`` (steady flight of a profile), ``authority`` (actuator authority against a
-scenario's disturbance), ``compare`` (controllers through a scenario, in process), ``demo``
-(the main job of ``make demo``), ``bench`` (``make bench``).
+scenario's disturbance), ``compare`` (controllers through a scenario, in process), ``sitl`` and
+``autopilot`` (the two processes), ``param``, ``arm``, ``disarm``, ``mode`` and ``mission``
+(a running autopilot over MAVLink; ``mission helix`` writes the paper's helix as a file),
+``demo`` (the main job of ``make demo``), ``bench`` (``make bench``).
 Bad arguments exit with code 2 and a message that names what is wrong.
 """
 
@@ -15,6 +17,7 @@ import sys
 
 from airship import vehicle as V
 from airship.constants import DEG
+from gcs_tools import mission_cli, vehicle_cli
 
 
 def _number(kind: str, low: float | None = None, strict: bool = False, allow_inf=False):
@@ -135,6 +138,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("autopilot", help="the autopilot process (python -m autopilot)",
                    add_help=False)
 
+    mission_sub = mission_cli.add_parser(sub)
+    vehicle_cli.add_parsers(sub, mission_sub)
+
     p = sub.add_parser("demo", help="the main job of `make demo`")
     p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
     p.add_argument("--vehicle", type=_vehicle, default="paper-dt")
@@ -251,6 +257,8 @@ def main(argv=None) -> int:
         from gcs_tools.bench import run_bench
 
         return run_bench(args.out)
+    if hasattr(args, "func"):
+        return args.func(args)
     parser.error(f"unknown command {args.command!r}")
     return 2
 

@@ -120,6 +120,27 @@ TABLE: tuple[Param, ...] = (
     _p("ALLOC_W_L", float, "N m", 1.0, 1e10, 1e6, "typical roll demand: W_v = 1 / this"),
     _p("ALLOC_W_M", float, "N m", 1.0, 1e10, 1e6, "typical pitch demand: W_v = 1 / this"),
     _p("ALLOC_W_N", float, "N m", 1.0, 1e10, 1e6, "typical yaw demand: W_v = 1 / this"),
+    # Scheduler (docs/architecture.md): rates in simulated time, Hz.
+    _p("SCHED_CTRL_HZ", float, "Hz", 1.0, 1000.0, 100.0,
+       "guidance, observers, control and allocation (at most the SITL's sensor rate)"),
+    _p("SCHED_TELEM_HZ", float, "Hz", 0.1, 100.0, 10.0, "Zenoh telemetry of the fast topics"),
+    _p("SCHED_GCS_HZ", float, "Hz", 0.1, 50.0, 4.0,
+       "default rate of the ground-station streams (SET_MESSAGE_INTERVAL overrides)"),
+    # Home: the geodetic origin of the local NED frame (missions, GLOBAL_POSITION_INT).
+    _p("HOME_LAT", float, "deg", -89.0, 89.0, 0.0, "home latitude (WGS-84)"),
+    _p("HOME_LON", float, "deg", -180.0, 180.0, 0.0, "home longitude (WGS-84)"),
+    _p("HOME_ALT", float, "m", -1000.0, 50000.0, 0.0, "home altitude above mean sea level"),
+    # Missions (docs/missions.md).
+    _p("MIS_SPEED", float, "m/s", 1.0, 60.0, 20.0,
+       "horizontal ground speed until a DO_CHANGE_SPEED says otherwise"),
+    _p("MIS_ACC_LAT", float, "m/s^2", 0.01, 5.0, 0.5,
+       "largest lateral acceleration of the mission reference (sets corner radii)"),
+    _p("MIS_ACC_LON", float, "m/s^2", 0.001, 2.0, 0.05,
+       "largest along-path acceleration of the mission reference (speed ramps)"),
+    _p("MIS_CLIMB_MAX", float, "m/s", 0.1, 10.0, 2.0, "largest climb or descent rate"),
+    # Failsafe.
+    _p("FS_TIMEOUT", float, "s", 0.1, 60.0, 2.0,
+       "SITL link quiet this long (wall clock): failsafe, STATUSTEXT, recovery when back"),
 )
 
 BY_NAME: dict[str, Param] = {p.name: p for p in TABLE}

@@ -1,10 +1,18 @@
-"""The SITL's HIL server on UDP, in lockstep (docs/sitl-interface.md).
+"""The SITL's HIL server on UDP (docs/sitl-interface.md): lockstep or real time.
 
-Per step: send the sensor datagram for time t to the autopilot, wait for the
-HIL_ACTUATOR_CONTROLS that answers t (same time_usec), apply it and integrate to t + dt. A
-missing answer is asked for again by resending the datagram; stale or malformed packets are
-counted and dropped. Any speed-up flies the same trajectory, because the autopilot's answer
-for t is the only input to the step.
+**Lockstep** (default). Per step: send the sensor datagram for time t to the autopilot, wait
+for the HIL_ACTUATOR_CONTROLS that answers t (same time_usec), apply it and integrate to
+t + dt. A missing answer is asked for again by resending the datagram; stale or malformed
+packets are counted and dropped. Any speed-up flies the same trajectory, because the
+autopilot's answer for t is the only input to the step.
+
+**Real time** (``realtime=True``). Steps are paced on the monotonic clock at ``speedup`` times
+real time; each step applies the latest actuator packet received (or holds the last) and does
+not wait. The achieved speed-up and the lateness of the steps are reported.
+
+In both, with ``wait_armed`` the plant holds its initial state (time stays 0) until an answer
+says the vehicle is armed: the scenario starts when the autopilot takes over, so the flight
+does not depend on how long the ground station took to set it up.
 """
 
 from __future__ import annotations
@@ -20,12 +28,17 @@ from airship.vehicle import VehicleProfile
 from sitl.plant import Plant
 from sitl.scenarios import Scenario
 
+HOLD_RESEND = 0.05  # s between sensor datagrams while the plant waits for arming
+
+
 @dataclass
 class ServerStats:
     steps: int = 0
     resends: int = 0
     stale: int = 0
     wall_s: float = 0.0
+    wait_s: float = 0.0
+    late_p99_ms: float = 0.0
     link: dict = field(default_factory=dict)
 
 
@@ -33,57 +46,157 @@ class LinkLost(RuntimeError):
     """The autopilot stopped answering."""
 
 
-def serve_lockstep(profile: VehicleProfile, scenario: Scenario, duration: float,
-                   sitl_port: int, autopilot_port: int, resend_after: float = 0.5,
-                   give_up_after: float = 30.0, record_every: int = 10):
-    """Fly ``duration`` seconds in lockstep with the autopilot at ``autopilot_port``.
+def _armed(msg) -> bool:
+    return bool(msg.mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
 
-    Returns ``(times, states, stats)``: the plant's state every ``record_every`` steps.
-    Raises :class:`LinkLost` when no answer comes within ``give_up_after`` seconds.
-    """
-    plant = Plant(profile, scenario.env, scenario.x0)
-    codec = mav.Codec(src_system=1, src_component=mav.dialect.MAV_COMP_ID_USER1)
-    stats = ServerStats()
-    n = int(round(duration / plant.dt))
-    times, states = [], []
-    peer = ("127.0.0.1", autopilot_port)
-    t0 = time.perf_counter()
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(("127.0.0.1", sitl_port))
-        sock.settimeout(resend_after)
+
+class Server:
+    """One plant behind one UDP socket."""
+
+    def __init__(self, profile: VehicleProfile, scenario: Scenario, sitl_port: int,
+                 autopilot_port: int, truth=None):
+        self.profile = profile
+        self.plant = Plant(profile, scenario.env, scenario.x0)
+        self.codec = mav.Codec(src_system=1, src_component=mav.dialect.MAV_COMP_ID_USER1)
+        self.stats = ServerStats()
+        self.peer = ("127.0.0.1", autopilot_port)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", sitl_port))
+        self.truth = truth
+        self.stop = False
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def _datagram(self) -> tuple[int, bytes]:
+        tu = mav.usec(self.plant.t)
+        return tu, self.codec.encode_datagram(mav.encode_sensors(tu, *self.plant.sensors()))
+
+    def _answers(self, timeout: float):
+        """Decoded HIL_ACTUATOR_CONTROLS arriving within ``timeout`` s (maybe none)."""
+        self.sock.settimeout(timeout)
+        try:
+            data, _ = self.sock.recvfrom(65536)
+        except (socket.timeout, BlockingIOError):
+            return []
+        except OSError:  # ICMP port unreachable: the autopilot is not there (yet)
+            return []
+        return [m for m in self.codec.decode(data)
+                if m.get_msgId() == mav.MSG_ID_HIL_ACTUATOR_CONTROLS]
+
+    def wait_armed(self, give_up_after: float) -> np.ndarray | None:
+        """Hold the initial state, sending its sensors, until an answer says armed (None:
+        stopped first)."""
+        t0 = time.monotonic()
+        heard = t0
+        tu, datagram = self._datagram()
+        while not self.stop:
+            self.sock.sendto(datagram, self.peer)
+            end = time.monotonic() + HOLD_RESEND
+            while time.monotonic() < end:
+                for msg in self._answers(max(1e-3, end - time.monotonic())):
+                    heard = time.monotonic()
+                    msg_tu, act = mav.decode_actuators(msg, self.profile)
+                    if msg_tu == tu and _armed(msg):
+                        self.stats.wait_s = time.monotonic() - t0
+                        return act
+            if time.monotonic() - heard > give_up_after:
+                raise LinkLost(f"no answer from the autopilot for {give_up_after:g} s")
+        return None  # stopped before the vehicle armed
+
+    def lockstep(self, duration: float, resend_after: float = 0.5, give_up_after: float = 30.0,
+                 record_every: int = 10, wait_armed: bool = True):
+        """Fly ``duration`` s; returns ``(times, states)`` every ``record_every`` steps."""
+        plant, stats = self.plant, self.stats
+        n = int(round(duration / plant.dt))
+        times, states = [], []
+        act = self.wait_armed(give_up_after) if wait_armed else None
+        t0 = time.perf_counter()
         for k in range(n + 1):
             if k % record_every == 0:
                 times.append(plant.t)
                 states.append(plant.x.copy())
-            if k == n:
+            if k == n or self.stop:
                 break
-            tu = mav.usec(plant.t)
-            datagram = codec.encode_datagram(mav.encode_sensors(tu, *plant.sensors()))
-            act = _exchange(sock, codec, datagram, peer, tu, profile, stats, give_up_after)
+            if act is None:
+                act = self._exchange(resend_after, give_up_after)
+            plant.step(act)
+            act = None
+            stats.steps += 1
+            if self.truth is not None:
+                self.truth.publish(plant.t, plant)
+        stats.wall_s = time.perf_counter() - t0
+        stats.link = self.codec.stats()
+        return np.array(times), np.array(states)
+
+    def _exchange(self, resend_after, give_up_after) -> np.ndarray:
+        """Send the sensors for the present time; wait for the actuator packet answering it."""
+        tu, datagram = self._datagram()
+        deadline = time.monotonic() + give_up_after
+        self.sock.sendto(datagram, self.peer)
+        while True:
+            msgs = self._answers(resend_after)
+            if not msgs:
+                if time.monotonic() > deadline or self.stop:
+                    raise LinkLost(f"no answer from the autopilot for {give_up_after:g} s")
+                self.stats.resends += 1
+                self.sock.sendto(datagram, self.peer)
+                continue
+            for msg in msgs:
+                msg_tu, act = mav.decode_actuators(msg, self.profile)
+                if msg_tu == tu:
+                    return act
+                self.stats.stale += 1
+
+    def realtime(self, duration: float, speedup: float = 1.0, give_up_after: float = 30.0,
+                 record_every: int = 10, wait_armed: bool = True):
+        """Fly ``duration`` s paced at ``speedup`` times real time, never waiting."""
+        plant, stats = self.plant, self.stats
+        act = self.wait_armed(give_up_after) if wait_armed else np.zeros(7)
+        if act is None:
+            act = np.zeros(7)
+        n = int(round(duration / plant.dt))
+        period = plant.dt / speedup
+        times, states, late = [], [], []
+        self.sock.setblocking(False)
+        t0 = time.perf_counter()
+        for k in range(n + 1):
+            if k % record_every == 0:
+                times.append(plant.t)
+                states.append(plant.x.copy())
+            if k == n or self.stop:
+                break
+            target = t0 + k * period
+            while (now := time.perf_counter()) < target:
+                time.sleep(min(target - now, 0.002))
+            late.append(now - target)
+            self.sock.sendto(self._datagram()[1], self.peer)
+            while True:
+                try:
+                    data, _ = self.sock.recvfrom(65536)
+                except (BlockingIOError, OSError):
+                    break
+                for msg in self.codec.decode(data):
+                    if msg.get_msgId() == mav.MSG_ID_HIL_ACTUATOR_CONTROLS:
+                        act = mav.decode_actuators(msg, self.profile)[1]
             plant.step(act)
             stats.steps += 1
-    stats.wall_s = time.perf_counter() - t0
-    stats.link = codec.stats()
-    return np.array(times), np.array(states), stats
+            if self.truth is not None:
+                self.truth.publish(plant.t, plant)
+        stats.wall_s = time.perf_counter() - t0
+        stats.late_p99_ms = float(np.percentile(late, 99) * 1e3) if late else 0.0
+        stats.link = self.codec.stats()
+        return np.array(times), np.array(states)
 
 
-def _exchange(sock, codec, datagram, peer, tu, profile, stats, give_up_after):
-    """Send the sensors for time tu and wait for the actuator packet that answers them."""
-    deadline = time.monotonic() + give_up_after
-    sock.sendto(datagram, peer)
-    while True:
-        try:
-            data, _ = sock.recvfrom(65536)
-        except socket.timeout:
-            if time.monotonic() > deadline:
-                raise LinkLost(f"no answer from the autopilot for {give_up_after:g} s") from None
-            stats.resends += 1
-            sock.sendto(datagram, peer)
-            continue
-        for msg in codec.decode(data):
-            if msg.get_msgId() != mav.MSG_ID_HIL_ACTUATOR_CONTROLS:
-                continue
-            msg_tu, act = mav.decode_actuators(msg, profile)
-            if msg_tu == tu:
-                return act
-            stats.stale += 1
+def serve_lockstep(profile: VehicleProfile, scenario: Scenario, duration: float,
+                   sitl_port: int, autopilot_port: int, resend_after: float = 0.5,
+                   give_up_after: float = 30.0, record_every: int = 10, wait_armed=True):
+    """Fly ``duration`` seconds in lockstep; ``(times, states, stats)``."""
+    server = Server(profile, scenario, sitl_port, autopilot_port)
+    try:
+        times, states = server.lockstep(duration, resend_after, give_up_after, record_every,
+                                        wait_armed)
+    finally:
+        server.close()
+    return times, states, server.stats

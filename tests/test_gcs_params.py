@@ -47,16 +47,19 @@ class Ground:
 
 
 @pytest.fixture(scope="module")
-def vehicle():
+def vehicle(tmp_path_factory):
+    state = tmp_path_factory.mktemp("state")
     sitl_port, hil_port, gcs_port = free_ports(3)
     ground = Ground(gcs_port)
     autopilot = subprocess.Popen(
         [sys.executable, "-m", "autopilot", "--sitl-port", str(sitl_port), "--hil-port",
-         str(hil_port), "--gcs-port", str(gcs_port), "--idle-timeout", "60"],
+         str(hil_port), "--gcs-port", str(gcs_port), "--idle-timeout", "60",
+         "--gcs-listen-port", "0", "--telemetry", "off", "--state-dir", str(state)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     sitl = subprocess.Popen(
         [sys.executable, "-m", "sitl", "--duration", "600", "--sitl-port", str(sitl_port),
-         "--autopilot-port", str(hil_port)], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+         "--autopilot-port", str(hil_port), "--telemetry", "off"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
         beats = ground.recv(20.0, "HEARTBEAT")
         assert beats, "no heartbeat"

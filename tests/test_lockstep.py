@@ -30,13 +30,15 @@ def fly_two_processes(tmp_path, scenario, scale, duration):
     log = tmp_path / "sitl.npz"
     autopilot = subprocess.Popen(
         [sys.executable, "-m", "autopilot", "--controller", "do-bsmc2", "--sitl-port",
-         str(sitl_port), "--hil-port", str(hil_port), "--idle-timeout", "3"],
+         str(sitl_port), "--hil-port", str(hil_port), "--idle-timeout", "3",
+         "--reference", "helix", "--mode", "AUTO", "--arm", "--telemetry", "off",
+         "--state-dir", str(tmp_path / "state")],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         sitl = subprocess.run(
             [sys.executable, "-m", "sitl", "--scenario", scenario, "--disturbance-scale",
              str(scale), "--duration", str(duration), "--sitl-port", str(sitl_port),
-             "--autopilot-port", str(hil_port), "--log", str(log)],
+             "--autopilot-port", str(hil_port), "--log", str(log), "--telemetry", "off"],
             capture_output=True, text=True, timeout=600)
         out, err = autopilot.communicate(timeout=60)
     finally:
@@ -81,6 +83,6 @@ def test_the_sitl_gives_up_cleanly_without_an_autopilot(tmp_path):
     sitl_port, hil_port = free_ports(2)
     run = subprocess.run(
         [sys.executable, "-m", "sitl", "--duration", "1", "--sitl-port", str(sitl_port),
-         "--autopilot-port", str(hil_port), "--give-up-after", "1"],
+         "--autopilot-port", str(hil_port), "--give-up-after", "1", "--telemetry", "off"],
         capture_output=True, text=True, timeout=120)
     assert run.returncode == 1 and "no answer from the autopilot" in run.stderr

@@ -1,0 +1,222 @@
+"""The vehicle's state machine: arming, flight modes, the reference each mode flies, failsafe.
+
+Modes use the ArduPilot Blimp numbering that pymavlink, MAVProxy and QGroundControl already
+name for MAV_TYPE_AIRSHIP (interop.md): 0 LAND, 1 MANUAL, 2 VELOCITY, 3 LOITER, 4 RTL,
+5 AUTO, 6 HOLD. Three are flown here:
+
+- **MANUAL**: the actuators follow MANUAL_CONTROL (z thrust 0..1000, x elevators, r rudders,
+  -1000..1000), held until the next message; no closed loop.
+- **HOLD**: brake along the present course at MIS_ACC_LON and keep station where the
+  reference comes to rest (``airship.trajectory.Stop``).
+- **AUTO**: fly the mission (``autopilot.mission_reference``) from the position where AUTO
+  began, or, when the autopilot was started with ``--reference helix``, the paper's analytic
+  helix of eq. (66) on the simulation clock (the in-process harness's reference).
+
+Disarmed, every actuator rests (no thrust, no tilt, surfaces centred) and the controller does
+not run. Arming needs sensor data (a pre-arm check); the mode may be chosen before arming. The
+controller starts afresh at the first armed tick, and the reference of the mode is built at
+the first tick in it, from the measured position and velocity: a flight armed at t = 0 in AUTO
+is the in-process harness's flight exactly.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from airship import frames
+from airship import mavlink as mav
+from airship.dynamics import A_EL, A_ER, A_RB, A_RU, A_TP, A_TS, N_ACT
+from airship.mission import MissionItem
+from airship.trajectory import Helix, Stop
+from airship.vehicle import VehicleProfile
+from autopilot.core import AutopilotCore, Measurement
+from params import table
+
+MODES = {0: "LAND", 1: "MANUAL", 2: "VELOCITY", 3: "LOITER", 4: "RTL", 5: "AUTO", 6: "HOLD"}
+MODE_NUMBERS = {name: num for num, name in MODES.items()}
+MANUAL, AUTO, HOLD = 1, 5, 6
+FLOWN = (MANUAL, AUTO, HOLD)
+REFERENCES = ("mission", "helix")
+
+
+def home_of(params: dict) -> mav.Home:
+    return mav.Home(params["HOME_LAT"], params["HOME_LON"], params["HOME_ALT"])
+
+
+class Vehicle:
+    """Modes, arming and references around one :class:`AutopilotCore`.
+
+    ``events`` collects (severity, text) for STATUSTEXT and ``reached`` the mission items
+    reached, for the ground-station link to send and clear.
+    """
+
+    def __init__(self, profile: VehicleProfile, params: dict, reference: str = "mission",
+                 mission: list[MissionItem] | None = None):
+        if reference not in REFERENCES:
+            raise ValueError(f"reference must be one of {', '.join(REFERENCES)}")
+        self.profile = profile
+        self.params = table.validated(params)
+        self.reference_kind = reference
+        self.mission: list[MissionItem] = list(mission or [])
+        self.mission_current = 0
+        self.mode = HOLD
+        self.armed = False
+        self.failsafe = False
+        self.core: AutopilotCore | None = None
+        self.reference = None
+        self._fresh_reference = True
+        self.manual = np.zeros(N_ACT)
+        self.cmd = np.zeros(N_ACT)
+        self.arm_at_first_data = False
+        self.last_m: Measurement | None = None
+        self.events: list[tuple[int, str]] = []
+        self.notes: list[tuple[int, str]] = []  # boot messages, told to every new station
+        self.reached: list[int] = []
+        self._passed = 0
+
+    # -- commands from the ground ------------------------------------------------------------
+    def arm(self) -> tuple[bool, str]:
+        if self.armed:
+            return True, "already armed"
+        if self.last_m is None:
+            return False, "PreArm: no sensor data from the SITL"
+        if self.mode == AUTO and not self._auto_ready():
+            return False, "PreArm: AUTO needs a mission"
+        self.armed = True
+        self.core = None  # a fresh controller at the first armed tick
+        self._fresh_reference = True
+        self._say(mav.MAV_SEVERITY_INFO, f"Armed in {MODES[self.mode]}")
+        return True, "armed"
+
+    def disarm(self) -> tuple[bool, str]:
+        if self.armed:
+            self.armed = False
+            self.core = None
+            self._say(mav.MAV_SEVERITY_INFO, "Disarmed")
+        return True, "disarmed"
+
+    def set_mode(self, mode: int) -> tuple[bool, str]:
+        if mode not in MODES:
+            return False, f"Mode {mode} does not exist"
+        if mode not in FLOWN:
+            return False, f"Mode {MODES[mode]} is not supported (MANUAL, HOLD, AUTO are)"
+        if mode == AUTO and not self._auto_ready():
+            return False, "AUTO refused: no mission loaded"
+        if mode != self.mode:
+            if self.mode == MANUAL:
+                self.core = None  # the loop did not run in MANUAL: start it afresh
+            self.mode = mode
+            self._fresh_reference = True
+            self._say(mav.MAV_SEVERITY_INFO, f"Mode {MODES[mode]}")
+        return True, MODES[mode]
+
+    def set_params(self, values: dict) -> None:
+        """Validated new values (ValueError saying why), effective at the next tick."""
+        p = table.validated(values)
+        if self.core is not None:
+            self.core.set_params(p)
+        self.params = p
+
+    def set_mission(self, items: list[MissionItem], current: int = 0) -> None:
+        """A new mission in force; AUTO flies it from the present position at once."""
+        self.mission = list(items)
+        self.mission_current = current
+        if self.mode == AUTO and self.reference_kind == "mission":
+            self._fresh_reference = True
+
+    def set_current(self, seq: int) -> bool:
+        if not 0 <= seq < max(1, len(self.mission)):
+            return False
+        self.mission_current = seq
+        if self.mode == AUTO and self.reference_kind == "mission":
+            self._fresh_reference = True
+        return True
+
+    def set_manual(self, x: float, z: float, r: float) -> None:
+        """MANUAL_CONTROL axes (x, r in -1000..1000, z in 0..1000) to actuator commands."""
+        prof = self.profile
+        thrust = min(1.0, max(0.0, z / 1000.0)) * prof.thrust_max
+        elev = -min(1.0, max(-1.0, x / 1000.0)) * prof.surf_max
+        rud = min(1.0, max(-1.0, r / 1000.0)) * prof.surf_max
+        cmd = np.zeros(N_ACT)
+        cmd[A_TP] = cmd[A_TS] = thrust
+        cmd[A_EL] = cmd[A_ER] = elev
+        cmd[A_RU] = cmd[A_RB] = rud
+        self.manual = cmd
+
+    def set_failsafe(self, on: bool, text: str) -> None:
+        if on != self.failsafe:
+            self.failsafe = on
+            self._say(mav.MAV_SEVERITY_CRITICAL if on else mav.MAV_SEVERITY_NOTICE, text)
+
+    # -- one tick ----------------------------------------------------------------------------
+    def step(self, m: Measurement) -> np.ndarray:
+        """The actuator command for the measurement ``m``."""
+        self.last_m = m
+        if self.arm_at_first_data and not self.armed:
+            self.arm_at_first_data = False
+            ok, why = self.arm()
+            if not ok:
+                self._say(mav.MAV_SEVERITY_WARNING, why)
+        if not self.armed:
+            self.cmd = np.zeros(N_ACT)
+        elif self.mode == MANUAL:
+            self.cmd = self.manual.copy()
+        else:
+            self.cmd = self._fly(m)
+        return self.cmd
+
+    def _fly(self, m: Measurement) -> np.ndarray:
+        if self.core is None:
+            self.core = AutopilotCore(self.profile, self.params, None)
+            self._fresh_reference = True
+        if self._fresh_reference:
+            self.reference = self._build_reference(m)
+            self.core.reference = self.reference
+            self._fresh_reference = False
+            self._passed = 0
+        cmd = self.core.step(m)
+        self._progress(m.t)
+        return cmd
+
+    @property
+    def last(self):
+        """The controller's last tick (``TickLog``), or None."""
+        return None if self.core is None else self.core.last
+
+    # -- internals ---------------------------------------------------------------------------
+    def _auto_ready(self) -> bool:
+        return self.reference_kind == "helix" or any(it.is_nav for it in self.mission)
+
+    def _build_reference(self, m: Measurement):
+        p = self.params
+        v_n = frames.rotation_matrix(m.q) @ m.v_b
+        if self.mode == AUTO and self.reference_kind == "helix":
+            return Helix()
+        if self.mode == AUTO:
+            from autopilot.mission_reference import MissionReference
+
+            return MissionReference(self.mission, home_of(p), m.t, m.p_n, v_n,
+                                    speed=p["MIS_SPEED"], accel_lat=p["MIS_ACC_LAT"],
+                                    accel_lon=p["MIS_ACC_LON"], climb_max=p["MIS_CLIMB_MAX"],
+                                    start_seq=self.mission_current)
+        return Stop(m.t, m.p_n, v_n, decel=p["MIS_ACC_LON"])
+
+    def _progress(self, t: float) -> None:
+        """Mission items the reference has reached by ``t``, in order."""
+        ref = self.reference
+        passages = getattr(ref, "passages", None)
+        if not passages:
+            return
+        while self._passed < len(passages) and passages[self._passed][0] <= t:
+            seq = passages[self._passed][1]
+            self.reached.append(seq)
+            self._passed += 1
+        cur = ref.current(t)
+        if cur != self.mission_current and not math.isnan(cur):
+            self.mission_current = cur
+
+    def _say(self, severity: int, text: str) -> None:
+        self.events.append((severity, text))

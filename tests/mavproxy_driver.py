@@ -1,0 +1,72 @@
+"""MAVProxy as a real ground station in tests, driven through its stdin (interop.md)."""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import queue
+import subprocess
+import sys
+import threading
+import time
+
+
+def mavproxy_path() -> str:
+    exe = pathlib.Path(sys.executable).parent / "mavproxy.py"
+    if not exe.exists():
+        raise RuntimeError(f"MAVProxy is not installed beside {sys.executable}: `make test` "
+                           "installs it (pip install --no-deps mavproxy)")
+    return str(exe)
+
+
+class MavProxy:
+    """``mavproxy.py --master=udpin:127.0.0.1:PORT`` with its console on a pipe."""
+
+    def __init__(self, port: int, workdir: pathlib.Path):
+        workdir.mkdir(parents=True, exist_ok=True)
+        self.log = open(workdir / "mavproxy.log", "w")
+        env = {**os.environ, "MAVLINK20": "1"}
+        self.proc = subprocess.Popen(
+            [sys.executable, mavproxy_path(), f"--master=udpin:127.0.0.1:{port}",
+             f"--state-basedir={workdir}", "--nowait"],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            bufsize=1, cwd=workdir, env=env)
+        self.lines: queue.Queue[str] = queue.Queue()
+        self.seen: list[str] = []
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.log.write(line)
+            self.log.flush()
+            self.lines.put(line.rstrip("\n"))
+
+    def send(self, command: str) -> None:
+        self.proc.stdin.write(command + "\n")
+        self.proc.stdin.flush()
+
+    def expect(self, pred, timeout: float = 20.0) -> str:
+        """The first console line (from now on) with ``pred(line)`` true; AssertionError."""
+        if isinstance(pred, str):
+            text = pred
+            pred = lambda line: text in line  # noqa: E731
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            try:
+                line = self.lines.get(timeout=max(0.01, end - time.monotonic()))
+            except queue.Empty:
+                break
+            self.seen.append(line)
+            if pred(line):
+                return line
+        raise AssertionError("MAVProxy never printed what was expected; last lines:\n"
+                             + "\n".join(self.seen[-25:]))
+
+    def close(self) -> None:
+        self.proc.terminate()
+        try:
+            self.proc.wait(5)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        self.log.close()
