@@ -538,8 +538,14 @@ def normalise_actuators(act, profile: VehicleProfile) -> tuple[np.ndarray, np.nd
     return u, raw != u
 
 
+NEXT_CHANNEL = 15
+"""HIL_ACTUATOR_CONTROLS channel carrying the autopilot's control period in microseconds: in
+lockstep the SITL integrates that long, holding the command, before it sends the next sensors
+(0: every plant step)."""
+
+
 def encode_actuators(time_usec: int, act, profile: VehicleProfile, lockstep: bool = True,
-                     armed: bool = True):
+                     armed: bool = True, period_us: int = 0):
     """HIL_ACTUATOR_CONTROLS for the physical command ``act`` (7,) answering ``time_usec``.
 
     Values beyond [-1, 1] after scaling are clipped (see :func:`normalise_actuators` to know
@@ -553,8 +559,17 @@ def encode_actuators(time_usec: int, act, profile: VehicleProfile, lockstep: boo
     if armed:
         mode |= MAV_MODE_FLAG_SAFETY_ARMED
     flags = HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP if lockstep else 0
-    return dialect.MAVLink_hil_actuator_controls_message(
-        tu, u + [0.0] * (N_CONTROLS - N_ACT), mode, flags)
+    if not (isinstance(period_us, int) and 0 <= period_us < 2**24):
+        raise ValueError(f"period_us must be an integer in [0, 2^24), got {period_us!r}")
+    controls = u + [0.0] * (N_CONTROLS - N_ACT)
+    controls[NEXT_CHANNEL] = float(period_us)  # exact in float32 below 2^24
+    return dialect.MAVLink_hil_actuator_controls_message(tu, controls, mode, flags)
+
+
+def actuator_period(msg) -> float:
+    """The control period (s) an autopilot's HIL_ACTUATOR_CONTROLS announces (0: none)."""
+    v = msg.controls[NEXT_CHANNEL]
+    return v * 1e-6 if 0.0 < v < 2**24 else 0.0
 
 
 def decode_actuators(msg, profile: VehicleProfile) -> tuple[int, np.ndarray]:
@@ -562,7 +577,8 @@ def decode_actuators(msg, profile: VehicleProfile) -> tuple[int, np.ndarray]:
 
     Channels are clipped to [-1, 1] (a no-op for what :func:`encode_actuators` sends); a
     non-finite channel comes back as NaN, which the plant treats as "hold this actuator".
-    ``msg.flags`` and ``msg.mode`` are left for the caller. ValueError for another message.
+    ``msg.flags``, ``msg.mode`` and the period of :func:`actuator_period` are left for the
+    caller. ValueError for another message.
     """
     if msg.get_msgId() != MSG_ID_HIL_ACTUATOR_CONTROLS:
         raise ValueError(f"expected HIL_ACTUATOR_CONTROLS, got {msg.get_type()}")

@@ -11,7 +11,8 @@ Tasks and their rates (parameters, Hz of simulated time):
 Two clocks:
 
 - **lockstep** (default): each sensor datagram from the SITL is one scheduler step at the
-  packet's time; the answer is HIL_ACTUATOR_CONTROLS echoing that time. A repeated datagram
+  packet's time; the answer is HIL_ACTUATOR_CONTROLS echoing that time, with the control
+  period in channel 15 so that the SITL comes back when the next tick is due. A repeated datagram
   (the SITL resends when an answer is lost, and while it holds the initial state until the
   vehicle arms) gets the same answer without ticking twice, unless the vehicle armed since.
 - **real time** (``realtime=True``): the control task runs on the monotonic clock at
@@ -131,9 +132,10 @@ class Autopilot:
                 "jitter_us": s.jitter_us[-1] if s.jitter_us else 0.0}
 
     def _reply(self, tu: int, cmd) -> None:
+        period_us = int(round(1e6 / self.vehicle.params["SCHED_CTRL_HZ"]))
         self.last_reply = self.codec.encode(mav.encode_actuators(
             tu, np.asarray(cmd), self.vehicle.profile, lockstep=not self.realtime,
-            armed=self.vehicle.armed))
+            armed=self.vehicle.armed, period_us=period_us))
         self.last_tu, self.last_armed = tu, self.vehicle.armed
         try:
             self.sock.sendto(self.last_reply, self.peer)

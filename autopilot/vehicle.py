@@ -198,10 +198,25 @@ class Vehicle:
         if self.mode == AUTO:
             from autopilot.mission_reference import MissionReference
 
-            return MissionReference(self.mission, home_of(p), m.t, m.p_n, v_n,
-                                    speed=p["MIS_SPEED"], accel_lat=p["MIS_ACC_LAT"],
-                                    accel_lon=p["MIS_ACC_LON"], climb_max=p["MIS_CLIMB_MAX"],
-                                    start_seq=self.mission_current)
+            home = home_of(p)
+            p0 = np.array(m.p_n, dtype=float)
+            first = next((it for it in self.mission[self.mission_current:] if it.is_nav), None)
+            if first is not None and np.linalg.norm(first.ned(home) - p0) < p["MIS_JOIN_DIST"]:
+                # Close to the first item: the reference starts on it at the mission speed and
+                # the vehicle joins it, as the paper's helix starts 64 m from the airship at
+                # V_h; an approach leg that short would force the reference through a corner
+                # far slower than the hull can fly.
+                p0 = first.ned(home)
+                v_n = np.array([p["MIS_SPEED"], 0.0, 0.0])  # only its magnitude is used
+            try:
+                return MissionReference(self.mission, home, m.t, p0, v_n,
+                                        speed=p["MIS_SPEED"], accel_lat=p["MIS_ACC_LAT"],
+                                        accel_lon=p["MIS_ACC_LON"],
+                                        climb_max=p["MIS_CLIMB_MAX"],
+                                        start_seq=self.mission_current)
+            except ValueError as exc:
+                self.mode = HOLD
+                self._say(mav.MAV_SEVERITY_ERROR, f"AUTO: mission cannot be flown ({exc}); HOLD")
         return Stop(m.t, m.p_n, v_n, decel=p["MIS_ACC_LON"])
 
     def _progress(self, t: float) -> None:

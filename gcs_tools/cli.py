@@ -4,6 +4,7 @@ Subcommands: ``trim`` (steady flight of a profile), ``authority`` (actuator auth
 scenario's disturbance), ``compare`` (controllers through a scenario, in process), ``sitl`` and
 ``autopilot`` (the two processes), ``param``, ``arm``, ``disarm``, ``mode`` and ``mission``
 (a running autopilot over MAVLink; ``mission helix`` writes the paper's helix as a file),
+``monitor`` and ``record`` (Zenoh telemetry),
 ``demo`` (the main job of ``make demo``), ``bench`` (``make bench``).
 Bad arguments exit with code 2 and a message that names what is wrong.
 """
@@ -17,7 +18,7 @@ import sys
 
 from airship import vehicle as V
 from airship.constants import DEG
-from gcs_tools import mission_cli, vehicle_cli
+from gcs_tools import mission_cli, telemetry_tools, vehicle_cli
 
 
 def _number(kind: str, low: float | None = None, strict: bool = False, allow_inf=False):
@@ -140,6 +141,23 @@ def build_parser() -> argparse.ArgumentParser:
 
     mission_sub = mission_cli.add_parser(sub)
     vehicle_cli.add_parsers(sub, mission_sub)
+    telemetry_tools.add_parsers(sub)  # monitor, record
+
+    p = sub.add_parser("fly", help="fly the helix through SITL and autopilot processes")
+    p.add_argument("--scenario", choices=("nominal", "I", "II", "III"), default="I")
+    p.add_argument("--controller", type=_controller, default="do-bsmc2")
+    p.add_argument("--vehicle", type=_vehicle, default="paper-dt")
+    p.add_argument("--duration", type=_number("duration", 0.0, strict=True), default=600.0,
+                   help="simulated seconds (default 600)")
+    p.add_argument("--speedup", type=_number("speedup", 0.0, strict=True), default=None,
+                   help="largest pace, times real time (default: as fast as it goes)")
+    p.add_argument("--disturbance-scale", type=_number("disturbance scale", 0.0), default=None,
+                   help="scale s of eq. (62) (default: the largest the vehicle holds)")
+    p.add_argument("--form", choices=("loiter", "waypoints"), default="loiter",
+                   help="the helix as one NAV_LOITER_TURNS or as waypoints (default loiter)")
+    p.add_argument("--seed", type=_int("seed", 0), default=None,
+                   help="add seeded turbulence with this seed")
+    p.add_argument("--out", default="out/fly", help="output folder (default out/fly)")
 
     p = sub.add_parser("demo", help="the main job of `make demo`")
     p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
@@ -249,6 +267,18 @@ def main(argv=None) -> int:
                            args.controllers or list(CONTROLLERS), args.duration, args.seed,
                            args.out, args.json, figures=not args.no_figures,
                            params=dict(args.param))
+    if args.command == "fly":
+        from gcs_tools.fly import run_fly
+
+        try:
+            m = run_fly(args.scenario, args.controller, args.vehicle, args.duration,
+                        args.speedup, args.out, args.disturbance_scale, args.form, args.seed)
+        except RuntimeError as exc:
+            print(f"airship fly: {exc}", file=sys.stderr)
+            return 1
+        print(json.dumps({k: m[k] for k in ("rms_error_after_60s_m", "final_error_m",
+                                            "lost_control_at_s", "realtime_factor")}))
+        return 0
     if args.command == "demo":
         from gcs_tools.demo import run_demo
 

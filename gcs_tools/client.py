@@ -7,8 +7,8 @@ in simulated time: :attr:`sim_time` follows the ``time_boot_ms`` of the vehicle'
 
 from __future__ import annotations
 
-import math
 import socket
+import struct
 import time
 
 from airship import mavlink as mav
@@ -37,6 +37,8 @@ class GroundClient:
         self._chunks: dict[int, dict[int, str]] = {}
         self.received: list = []   # everything, when :attr:`keep` is on
         self.keep = False
+        self.reached: list[int] = []  # MISSION_ITEM_REACHED seqs, in arrival order
+        self.tlog = None  # a binary file: every message as a .tlog (8-byte us time + packet)
 
     def close(self) -> None:
         self.sock.close()
@@ -61,6 +63,10 @@ class GroundClient:
             time.sleep(min(timeout, 0.05))
             return []
         msgs = self.codec.decode(data)
+        if self.tlog is not None:
+            stamp = struct.pack(">Q", int(time.time() * 1e6))
+            for m in msgs:
+                self.tlog.write(stamp + bytes(m.get_msgbuf()))
         for m in msgs:
             tb = getattr(m, "time_boot_ms", None)
             if tb is not None and m.get_srcSystem() == 1:
@@ -70,6 +76,8 @@ class GroundClient:
                 self.heartbeat = m
             elif kind == "STATUSTEXT":
                 self._text(m)
+            elif kind == "MISSION_ITEM_REACHED":
+                self.reached.append(m.seq)
         if self.keep:
             self.received.extend(msgs)
         return msgs
@@ -164,7 +172,8 @@ class GroundClient:
                           1, 1, name.encode(), float(value), d.MAV_PARAM_TYPE_REAL32)))
         self._pump(0.05)
         refusals = [t for t in self.texts[n_texts:] if "refused" in t and name in t]
-        ok = m.param_value == float(value) or (math.isnan(value) and math.isnan(m.param_value))
+        want = struct.unpack("<f", struct.pack("<f", float(value)))[0]  # PARAM_VALUE: float32
+        ok = m.param_value == want
         return m.param_value, ("" if ok and not refusals else
                                (refusals[-1] if refusals else "value not taken"))
 

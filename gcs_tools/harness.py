@@ -1,7 +1,8 @@
 """In-process harness: the autopilot core flies the plant core, no sockets.
 
 One flight = one scenario, one vehicle profile, one parameter set. The plant steps at its
-100 Hz; the autopilot ticks on every plant step with the measurements of that instant. A
+100 Hz; the autopilot ticks at SCHED_CTRL_HZ with the measurements of that instant and its
+command is held between ticks, as in the autopilot process. A
 flight that loses control (position error beyond ``LOST_ERROR_M``, pitch beyond 80 deg, or a
 non-finite state) stops there and says so; its metrics cover what was flown.
 """
@@ -89,11 +90,18 @@ def fly(controller: str, scenario: Scenario, profile: V.VehicleProfile,
     rec = Flight(controller, scenario.name, profile.name, scenario.env.disturbance_scale)
     f_true = scenario.env.scaled_disturbance
     t0 = time.perf_counter()
+    period = 1.0 / values["SCHED_CTRL_HZ"]
+    next_ctrl = -1.0
+    cmd = None
     for k in range(n + 1):
         m = measure(plant, wire)
-        cmd = core.step(m)
-        if wire:
-            _, cmd = mav.wire_round_trip_actuators(mav.usec(m.t), cmd, profile)
+        # The control task at SCHED_CTRL_HZ, the command held between ticks: the same
+        # schedule as the autopilot process (autopilot.hil).
+        if m.t >= next_ctrl - 1e-6:
+            cmd = core.step(m)
+            next_ctrl = m.t + period
+            if wire:
+                _, cmd = mav.wire_round_trip_actuators(mav.usec(m.t), cmd, profile)
         if k % RECORD_EVERY == 0:
             log = core.last
             rec.t.append(m.t)

@@ -121,7 +121,7 @@ TABLE: tuple[Param, ...] = (
     _p("ALLOC_W_M", float, "N m", 1.0, 1e10, 1e6, "typical pitch demand: W_v = 1 / this"),
     _p("ALLOC_W_N", float, "N m", 1.0, 1e10, 1e6, "typical yaw demand: W_v = 1 / this"),
     # Scheduler (docs/architecture.md): rates in simulated time, Hz.
-    _p("SCHED_CTRL_HZ", float, "Hz", 1.0, 1000.0, 100.0,
+    _p("SCHED_CTRL_HZ", float, "Hz", 1.0, 100.0, 100.0,
        "guidance, observers, control and allocation (at most the SITL's sensor rate)"),
     _p("SCHED_TELEM_HZ", float, "Hz", 0.1, 100.0, 10.0, "Zenoh telemetry of the fast topics"),
     _p("SCHED_GCS_HZ", float, "Hz", 0.1, 50.0, 4.0,
@@ -138,6 +138,8 @@ TABLE: tuple[Param, ...] = (
     _p("MIS_ACC_LON", float, "m/s^2", 0.001, 2.0, 0.05,
        "largest along-path acceleration of the mission reference (speed ramps)"),
     _p("MIS_CLIMB_MAX", float, "m/s", 0.1, 10.0, 2.0, "largest climb or descent rate"),
+    _p("MIS_JOIN_DIST", float, "m", 0.0, 10000.0, 200.0,
+       "first item this close at AUTO: the reference starts on it (no approach leg)"),
     # Failsafe.
     _p("FS_TIMEOUT", float, "s", 0.1, 60.0, 2.0,
        "SITL link quiet this long (wall clock): failsafe, STATUSTEXT, recovery when back"),

@@ -39,7 +39,9 @@ def build_parser() -> argparse.ArgumentParser:
     clock = ap.add_mutually_exclusive_group()
     clock.add_argument("--lockstep", action="store_true", help="wait for the autopilot (default)")
     clock.add_argument("--realtime", action="store_true", help="pace on the wall clock")
-    ap.add_argument("--speedup", type=float, default=1.0, help="real-time mode's speed-up")
+    ap.add_argument("--speedup", type=float, default=None,
+                    help="real time: the pace (default 1); lockstep: the largest pace "
+                         "(default: as fast as the autopilot answers)")
     ap.add_argument("--no-wait-armed", action="store_true",
                     help="start the scenario at once instead of when the vehicle arms")
     ap.add_argument("--telemetry", choices=("on", "off"), default="on",
@@ -57,10 +59,8 @@ def main(argv=None) -> int:
         ap.error(f"instance must be >= 0, got {args.instance}")
     if not (args.give_up_after > 0.0):
         ap.error(f"give-up time must be > 0, got {args.give_up_after}")
-    if not (0.0 < args.speedup < 1e4):
+    if args.speedup is not None and not (0.0 < args.speedup < 1e4):
         ap.error(f"speedup must be in (0, 10000), got {args.speedup}")
-    if args.speedup != 1.0 and not args.realtime:
-        ap.error("--speedup needs --realtime (lockstep runs as fast as the autopilot answers)")
     try:
         sc = get_scenario(args.scenario, disturbance_scale=args.disturbance_scale,
                           turbulence_seed=args.seed)
@@ -83,11 +83,13 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGINT, _stop)
     try:
         if args.realtime:
-            times, states = server.realtime(args.duration, args.speedup, args.give_up_after,
+            times, states = server.realtime(args.duration, args.speedup or 1.0,
+                                            args.give_up_after,
                                             wait_armed=not args.no_wait_armed)
         else:
             times, states = server.lockstep(args.duration, give_up_after=args.give_up_after,
-                                            wait_armed=not args.no_wait_armed)
+                                            wait_armed=not args.no_wait_armed,
+                                            speedup=args.speedup)
     except LinkLost as exc:
         print(f"sitl: {exc}", file=sys.stderr)
         return 1

@@ -176,6 +176,10 @@ def simulate(t0, step0, x0, act0, cmds, dt, P, Minv, env, turb, record_every):
     return times, states, acts, x, act
 
 
+PLANT_DT = 0.01
+"""The integration step, s: 100 Hz."""
+
+
 class Plant:
     """One simulated airship: state, actuators, environment and simulated time.
 
@@ -194,7 +198,7 @@ class Plant:
     """
 
     def __init__(self, profile: VehicleProfile, env: Environment, x0, act0=None,
-                 dt: float = 0.01, t0: float = 0.0):
+                 dt: float = PLANT_DT, t0: float = 0.0):
         if not (dt > 0.0 and math.isfinite(dt)):
             raise ValueError(f"integration step must be a positive time, got {dt!r}")
         self.profile = profile

@@ -6,6 +6,8 @@ t + dt. A missing answer is asked for again by resending the datagram; stale or 
 packets are counted and dropped. Any speed-up flies the same trajectory, because the
 autopilot's answer for t is the only input to the step.
 
+``speedup`` caps the pace of a lockstep flight (ArduPilot's ``--speedup``).
+
 **Real time** (``realtime=True``). Steps are paced on the monotonic clock at ``speedup`` times
 real time; each step applies the latest actuator packet received (or holds the last) and does
 not wait. The achieved speed-up and the lateness of the steps are reported.
@@ -64,6 +66,7 @@ class Server:
         self.sock.bind(("127.0.0.1", sitl_port))
         self.truth = truth
         self.stop = False
+        self.period = 0.0  # the autopilot's control period, s (channel 15)
 
     def close(self) -> None:
         self.sock.close()
@@ -99,18 +102,29 @@ class Server:
                     msg_tu, act = mav.decode_actuators(msg, self.profile)
                     if msg_tu == tu and _armed(msg):
                         self.stats.wait_s = time.monotonic() - t0
+                        self.period = mav.actuator_period(msg)
                         return act
             if time.monotonic() - heard > give_up_after:
                 raise LinkLost(f"no answer from the autopilot for {give_up_after:g} s")
         return None  # stopped before the vehicle armed
 
     def lockstep(self, duration: float, resend_after: float = 0.5, give_up_after: float = 30.0,
-                 record_every: int = 10, wait_armed: bool = True):
-        """Fly ``duration`` s; returns ``(times, states)`` every ``record_every`` steps."""
+                 record_every: int = 10, wait_armed: bool = True,
+                 speedup: float | None = None, exchange_every: int = 1):
+        """Fly ``duration`` s; returns ``(times, states)`` every ``record_every`` steps.
+
+        ``speedup`` caps the pace at that many times real time (None: as fast as the
+        autopilot answers); the trajectory is the same either way. The next exchange
+        comes after the control period the autopilot announces in channel 15 of its answer
+        (the command held meanwhile; the answers in between would only repeat it), or after
+        ``exchange_every`` steps when it announces none.
+        """
         plant, stats = self.plant, self.stats
         n = int(round(duration / plant.dt))
         times, states = [], []
         act = self.wait_armed(give_up_after) if wait_armed else None
+        held_from_arming = act is not None  # the arming answer is the command for t = 0
+        hold = 0
         t0 = time.perf_counter()
         for k in range(n + 1):
             if k % record_every == 0:
@@ -118,16 +132,31 @@ class Server:
                 states.append(plant.x.copy())
             if k == n or self.stop:
                 break
-            if act is None:
-                act = self._exchange(resend_after, give_up_after)
+            if speedup is not None:
+                target = t0 + k * plant.dt / speedup
+                while (now := time.perf_counter()) < target:
+                    time.sleep(min(target - now, 0.002))
+            if hold == 0:
+                if held_from_arming:
+                    held_from_arming = False
+                else:
+                    act = self._exchange(resend_after, give_up_after)
+                hold = self._hold_steps(exchange_every)
+            hold -= 1
             plant.step(act)
-            act = None
             stats.steps += 1
             if self.truth is not None:
                 self.truth.publish(plant.t, plant)
         stats.wall_s = time.perf_counter() - t0
         stats.link = self.codec.stats()
         return np.array(times), np.array(states)
+
+    def _hold_steps(self, every: int) -> int:
+        """Plant steps until the next exchange: the autopilot's announced control period in
+        steps (channel 15), or ``every`` when it announces none or a fraction of a step."""
+        steps = self.period / self.plant.dt
+        k = int(round(steps))
+        return k if k >= 1 and abs(steps - k) < 1e-6 else every
 
     def _exchange(self, resend_after, give_up_after) -> np.ndarray:
         """Send the sensors for the present time; wait for the actuator packet answering it."""
@@ -145,6 +174,7 @@ class Server:
             for msg in msgs:
                 msg_tu, act = mav.decode_actuators(msg, self.profile)
                 if msg_tu == tu:
+                    self.period = mav.actuator_period(msg)
                     return act
                 self.stats.stale += 1
 

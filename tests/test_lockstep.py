@@ -12,6 +12,7 @@ import pytest
 
 from airship import vehicle as V
 from gcs_tools.harness import fly
+from params import table
 from sitl.scenarios import get_scenario
 
 
@@ -25,8 +26,9 @@ def free_ports(n):
     return out
 
 
-def fly_two_processes(tmp_path, scenario, scale, duration):
+def fly_two_processes(tmp_path, scenario, scale, duration, sitl_args=()):
     sitl_port, hil_port = free_ports(2)
+    tmp_path.mkdir(parents=True, exist_ok=True)
     log = tmp_path / "sitl.npz"
     autopilot = subprocess.Popen(
         [sys.executable, "-m", "autopilot", "--controller", "do-bsmc2", "--sitl-port",
@@ -38,7 +40,8 @@ def fly_two_processes(tmp_path, scenario, scale, duration):
         sitl = subprocess.run(
             [sys.executable, "-m", "sitl", "--scenario", scenario, "--disturbance-scale",
              str(scale), "--duration", str(duration), "--sitl-port", str(sitl_port),
-             "--autopilot-port", str(hil_port), "--log", str(log), "--telemetry", "off"],
+             "--autopilot-port", str(hil_port), "--log", str(log), "--telemetry", "off",
+             *sitl_args],
             capture_output=True, text=True, timeout=600)
         out, err = autopilot.communicate(timeout=60)
     finally:
@@ -59,10 +62,20 @@ def test_two_processes_fly_the_harness_flight_to_the_bit(tmp_path, scenario, sca
     err = np.abs(log["states"][:, :3] - a["p"]).max()
     assert err < 5e-3  # float32 spacing at 20 km is 2 mm
     np.testing.assert_array_equal(log["states"][-1], f.final_state)
-    assert sitl_stats["steps"] == 12000 and ap_stats["ticks"] == 12000
+    # 100 Hz plant steps; one exchange and one control tick per SCHED_CTRL_HZ period.
+    ticks = int(120.0 * table.defaults()["SCHED_CTRL_HZ"])
+    assert sitl_stats["steps"] == 12000 and ap_stats["ticks"] == ticks
     assert sitl_stats["link"]["bad"] == 0
     # It flew: from the paper's offset to the helix.
     assert np.linalg.norm(a["p"][-1] - a["p_r"][-1]) < 20.0
+
+
+def test_lockstep_flies_the_same_at_any_pace(tmp_path):
+    fast, fast_stats, _ = fly_two_processes(tmp_path / "fast", "I", 0.0127, 20.0)
+    slow, slow_stats, _ = fly_two_processes(tmp_path / "slow", "I", 0.0127, 20.0,
+                                            ["--speedup", "4"])
+    assert slow_stats["speedup"] < 4.2 < fast_stats["speedup"]
+    np.testing.assert_array_equal(slow["states"], fast["states"])
 
 
 @pytest.mark.parametrize("args, words", [

@@ -1,0 +1,514 @@
+"""Zenoh telemetry: real sessions on loopback only (multicast scouting off, explicit endpoints).
+
+Each test uses its own instance number (ports 7447/7448 + 10 N, N >= 37). Rates are in
+simulated time; the flights here run faster than wall time where that does not matter.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from airship import vehicle as V
+from airship import zenoh_link as Z
+from autopilot.core import Measurement, TickLog
+from autopilot.telemetry import Telemetry
+from gcs_tools import telemetry_tools as T
+from sitl import truth as TR
+from sitl.plant import Plant
+from sitl.scenarios import get_scenario
+from sitl.truth import SitlTruth
+
+ROOT = T.ROOT
+ENV = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+
+# A subscriber process: counts (and decodes) every sample of a key, optionally sleeping in
+# its callback; prints "ready" once connected, its count on SIGTERM.
+SUBSCRIBER = r"""
+import json, os, signal, sys, threading, time
+from airship import zenoh_link as Z
+ep, key, nap = sys.argv[1], sys.argv[2], float(sys.argv[3])
+s = Z.open_session(connect=[ep])
+n = [0]
+def cb(sample):
+    Z.decode(sample.payload)
+    n[0] += 1
+    if nap:
+        time.sleep(nap)
+sub = s.declare_subscriber(key, cb)
+Z.wait_for_peers(s, 1, 20.0)
+print("ready", flush=True)
+stop = threading.Event()
+signal.signal(signal.SIGTERM, lambda *a: stop.set())
+stop.wait(60.0)
+print(json.dumps({"n": n[0]}), flush=True)
+os._exit(0)
+"""
+
+
+def subscriber(ep, key, nap=0.0):
+    return subprocess.Popen([sys.executable, "-c", SUBSCRIBER, ep, key, str(nap)], cwd=ROOT,
+                            env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+
+
+def stop_all(procs) -> list:
+    """SIGTERM every process; their last stdout lines (counts) as dicts."""
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+    out = []
+    for p in procs:
+        try:
+            text, _ = p.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            text, _ = p.communicate()
+        lines = [ln for ln in text.splitlines() if ln.startswith("{")]
+        out.append(json.loads(lines[-1]) if lines else {})
+    return out
+
+
+def wait_ready(procs, timeout=20.0):
+    for p in procs:
+        line = p.stdout.readline()
+        assert line.strip() == "ready", p.stderr.read() if p.poll() is not None else line
+
+
+def wait_until(cond, timeout=20.0, what="condition"):
+    deadline = time.monotonic() + timeout
+    while not cond():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.01)
+
+
+def tick(t: float, nan_airspeed=False):
+    """Synthetic Measurement and TickLog at simulated time t."""
+    yaw = 0.1 * t
+    q = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+    p = np.array([123.4 + 18.0 * t, -56.7, -20000.0])
+    m = Measurement(t, p, q, np.array([18.0, 0.1, 0.0]), np.array([0.0, 0.0, 0.1]),
+                    math.nan if nan_airspeed else 18.2, 0.02, -0.01)
+    eta = np.array([0.0, 0.0, yaw])
+    log = TickLog(t, p + np.array([1.0, -2.0, 2.0]), eta, eta + 0.01, np.arange(6) * 0.1,
+                  np.full(3, 0.01), np.array([1.0, 2.0, 0.0]), np.arange(6.0) * 100,
+                  np.arange(6.0) * 90, t > 5.0, np.array([300.0, 310.0, 0.1, 0, 0, 0.05, 0.05]))
+    return m, log
+
+
+STATUS = {"mode": "AUTO", "armed": True, "failsafe": "none", "mission_seq": 0}
+
+
+def pace(t_sim, t0_wall, speed):
+    ahead = t_sim / speed - (time.perf_counter() - t0_wall)
+    if ahead > 0:
+        time.sleep(ahead)
+
+
+# ---------------------------------------------------------------------------------------------
+# encoding, keys, configuration
+
+def test_encode_decode_numpy_nan_and_inf():
+    obj = {"t": 1.5, "seq": np.int64(3), "v": np.array([1.0, np.nan, -np.inf]),
+           "ok": np.bool_(True), "x": float("nan"), "s": "AUTO"}
+    data = Z.encode(obj)
+    assert b" " not in data and b"NaN" not in data and b"Infinity" not in data
+    back = Z.decode(data)
+    assert back["seq"] == 3 and back["ok"] is True and back["s"] == "AUTO"
+    assert back["v"][0] == 1.0 and math.isnan(back["v"][1]) and math.isnan(back["v"][2])
+    assert math.isnan(back["x"])
+    assert Z.decode(data, null=None)["x"] is None
+    with pytest.raises(ValueError, match="JSON object"):
+        Z.decode(b"[1, 2]")
+    with pytest.raises(ValueError, match="not JSON"):
+        Z.decode(b"{nope")
+
+
+def test_keys_and_endpoints():
+    assert Z.endpoints(0) == {"autopilot": "tcp/127.0.0.1:7447", "sitl": "tcp/127.0.0.1:7448"}
+    assert Z.endpoints(3)["sitl"] == "tcp/127.0.0.1:7478"
+    assert Z.autopilot_key(7, "state") == "airship/7/v1/state"
+    assert Z.sitl_key(7, "wind") == "airship/7/sitl/v1/wind"
+    assert Z.topic_of("airship/7/v1/state") == "state"
+    assert Z.topic_of("airship/7/sitl/v1/wind") == "sitl/wind"
+    with pytest.raises(ValueError, match="instance"):
+        Z.endpoints(-1)
+    with pytest.raises(ValueError, match="sysid"):
+        Z.autopilot_key(0, "state")
+
+
+def test_config_keeps_multicast_off_unless_the_file_enables_it(tmp_path):
+    on = json.loads
+    cfg = Z.make_config(listen=["tcp/127.0.0.1:7817"])
+    assert on(cfg.get_json("scouting/multicast/enabled")) is False
+    assert on(cfg.get_json("mode")) == "peer"
+    assert on(cfg.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7817"]
+    assert on(Z.make_config().get_json("listen/endpoints")) == []
+    client = tmp_path / "client.json5"
+    client.write_text('{ mode: "client", connect: { endpoints: ["tcp/127.0.0.1:7999"] } }')
+    cfg = Z.make_config(config_file=str(client))
+    assert on(cfg.get_json("scouting/multicast/enabled")) is False
+    assert on(cfg.get_json("mode")) == "client"
+    loud = tmp_path / "loud.json5"
+    loud.write_text('{ mode: "router", scouting: { multicast: { enabled: true } } }')
+    assert on(Z.make_config(config_file=str(loud)).get_json("scouting/multicast/enabled"))
+    with pytest.raises(Z.ZenohLinkError, match="missing.json5"):
+        Z.make_config(config_file=str(tmp_path / "missing.json5"))
+    # A client with nothing to connect to fails at once, naming the endpoint.
+    with pytest.raises(Z.ZenohLinkError, match="7999"):
+        Z.open_session(config_file=str(client))
+
+
+def test_listen_endpoint_in_use_names_it():
+    ep = Z.endpoints(41)["autopilot"]
+    s = Z.open_session(listen=[ep])
+    try:
+        with pytest.raises(Z.ZenohLinkError, match=f"cannot listen on {ep}: address already"):
+            Z.open_session(listen=[ep])
+    finally:
+        s.close()
+
+
+# ---------------------------------------------------------------------------------------------
+# decimation (no subscriber needed)
+
+def test_decimation_in_simulated_time_and_the_cost_of_a_tick_with_nothing_due():
+    session = Z.open_session()  # listens on nothing, connects to nothing
+    tel = Telemetry(9, session, rates={"observer": 5.0, "wind_estimate": 0.0})
+    try:
+        tel.publish(0.0, None, None, None, None)  # before the first tick: no state yet
+        assert tel.stats["published"]["state"] == 0
+        assert tel.stats["published"]["status"] == 1 and tel.stats["published"]["timing"] == 1
+        status = dict(STATUS)
+        for k in range(1, 1001):  # 10 s at 100 Hz
+            t = k * 0.01
+            if k == 453:
+                status["mode"] = "LOITER"
+            m, log = tick(t)
+            tel.publish(t, m, log, status, {"ticks": k})
+        pub = tel.stats["published"]
+        assert pub["state"] == 100 and pub["actuators"] == 100  # t = 0.1 ... 10.0
+        assert pub["observer"] == 50 and pub["wind_estimate"] == 0
+        # status: t = 0 (empty), the first real status at 0.01 s, 1 Hz and the change at 4.53 s
+        assert pub["timing"] == 11 and pub["status"] == 13
+        # Simulated time going back (a new flight) starts the schedule again.
+        m, log = tick(0.0)
+        tel.publish(0.0, m, log, status, {})
+        assert tel.stats["published"]["state"] == 101
+        # A bad input is counted, never raised into the control loop; other topics go on.
+        bad = Measurement(10.5, np.zeros(2), np.array([1.0, 0, 0, 0]), np.zeros(3), np.zeros(3),
+                          18.0, 0.0, 0.0)
+        tel.publish(10.5, bad, log, status, {})
+        assert tel.stats["errors"] == 1 and "tracking_error" in tel.stats["last_error"]
+        assert tel.stats["published"]["reference"] == 102
+        tel.stats["errors"] = 0
+        with pytest.raises(ValueError, match="unknown topic 'bogus'"):
+            Telemetry(9, session, rates={"bogus": 1.0})
+        # Nothing due: the call is a couple of comparisons.
+        m, log = tick(0.05)
+        n = 100_000
+        t0 = time.perf_counter()
+        for _ in range(n):
+            tel.publish(0.05, m, log, status, None)
+        idle_ns = (time.perf_counter() - t0) / n * 1e9
+        print(f"\npublish with nothing due: {idle_ns:.0f} ns; due publish (no subscriber): "
+              f"mean {tel.stats['cost_us_mean']:.1f} us, max {tel.stats['cost_us_max']:.1f} us")
+        assert idle_ns < 20_000  # generous: a few hundred ns measured
+        assert tel.stats["errors"] == 0
+    finally:
+        tel.close()
+        session.close()
+
+
+# ---------------------------------------------------------------------------------------------
+# a subscriber process gets every documented topic at its rate; record -> load_record
+
+def test_record_process_gets_every_topic_at_its_rate_and_loads_back(tmp_path):
+    inst, sysid, duration, speed = 37, 5, 8.0, 4.0
+    ep = Z.endpoints(inst)
+    s_ap, s_sitl = Z.open_session(listen=[ep["autopilot"]]), Z.open_session(listen=[ep["sitl"]])
+    tel, truth = Telemetry(sysid, s_ap), SitlTruth(sysid, s_sitl)
+    sc = get_scenario("II", disturbance_scale=0.0127)
+    plant = Plant(V.get_profile("paper-dt"), sc.env, sc.x0)
+    out = tmp_path / "flight.jsonl"
+    rec = subprocess.Popen([sys.executable, "-m", "gcs_tools.telemetry_tools", "record",
+                            str(out), "--instance", str(inst), "--sysid", str(sysid)],
+                           cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                           text=True)
+    try:
+        wait_until(lambda: all(tel.matching().values()) and all(truth.matching().values()),
+                   what="the recorder's subscription")
+        status = dict(STATUS)
+        n = int(round(duration / plant.dt))
+        t0 = time.perf_counter()
+        for k in range(n + 1):
+            t = plant.t
+            if k == 453:
+                status["mode"] = "LOITER"
+            m, log = tick(t, nan_airspeed=500 <= k < 550)
+            tel.publish(t, m, log, status, {"ticks": k, "overruns": 0})
+            truth.publish(t, plant)
+            pace(t, t0, speed)
+            if k < n:
+                plant.step(np.zeros(7))
+        time.sleep(0.5)
+    finally:
+        rec.send_signal(signal.SIGTERM)
+        stdout, stderr = rec.communicate(timeout=15)
+        tel.close()
+        truth.close()
+        s_ap.close()
+        s_sitl.close()
+    assert rec.returncode == 0, stderr
+    summary = json.loads(stdout.splitlines()[-1])
+    assert summary["bad"] == 0
+    with open(out, "a") as f:
+        f.write('{"key": "airship/5/v1/state", "payl')  # a record cut short
+    data = T.load_record(out)
+    specs = {**Telemetry.TOPICS, **{"sitl/" + k: v for k, v in TR.TOPICS.items()}}
+    assert set(data) == set(specs)
+    for topic, spec in specs.items():
+        cols = data[topic]
+        expected = math.floor(duration * spec.rate_hz + 1e-9) + 1 + (topic == "status")
+        assert len(cols["t"]) == expected, topic
+        assert np.array_equal(cols["seq"], np.arange(expected)), f"{topic}: lost samples"
+        gaps = np.diff(cols["t"])
+        if topic != "status":
+            assert np.allclose(gaps, 1.0 / spec.rate_hz, atol=0.011), topic
+        for fld in spec.fields:
+            if fld.name != "...":
+                assert fld.name in cols, f"{topic}.{fld.name}"
+                if fld.size > 1:
+                    assert cols[fld.name].shape == (expected, fld.size), f"{topic}.{fld.name}"
+    st = data["state"]
+    nan = np.isnan(st["airspeed"])
+    assert np.all((st["t"][nan] >= 5.0) & (st["t"][nan] < 5.5)) and nan.sum() == 5
+    assert np.allclose(st["p_n"][:, 1], -56.7)
+    status_rows = data["status"]
+    i = int(np.argmin(np.abs(status_rows["t"] - 4.53)))
+    assert abs(status_rows["t"][i] - 4.53) < 1e-9 and status_rows["mode"][i] == "LOITER"
+    assert status_rows["armed"].dtype == bool and data["timing"]["ticks"][-1] == 800
+    assert np.allclose(data["sitl/disturbance"]["f"], sc.env.scaled_disturbance)
+    assert np.all(np.abs(data["sitl/disturbance"]["uncertainty"][:, 0]) > 0)  # scenario II
+    assert data["sitl/state"]["p_n"][0, 2] == -20000.0
+    # The layout plots and metrics read.
+    from gcs_tools.harness import metrics
+
+    flight = T.RecordedFlight(out, controller="telemetry")
+    a = flight.arrays()
+    assert a["p"].shape == (81, 3) and a["cmd"].shape == (81, 7) and a["saturated"].dtype == bool
+    assert np.allclose(a["f_true"], sc.env.scaled_disturbance)
+    assert np.allclose(a["p"] - a["p_r"], [[-1.0, 2.0, -2.0]])
+    assert metrics(flight, after=1.0)["rms_error_after_60s_m"] == pytest.approx(3.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# five subscriber processes: the control loop's cost
+
+def _loop(tel, seconds, hz=100.0):
+    """A 100 Hz loop paced in real time; publish cost of every call and tick lateness."""
+    costs, due, late = [], [], []
+    n = int(seconds * hz)
+    t0 = time.perf_counter()
+    k0 = tel.stats["due_calls"]
+    for k in range(n):
+        t = k / hz
+        m, log = tick(t)
+        c0 = time.perf_counter()
+        tel.publish(t, m, log, STATUS, {"ticks": k})
+        c = time.perf_counter() - c0
+        costs.append(c)
+        if tel.stats["due_calls"] > k0:
+            k0 = tel.stats["due_calls"]
+            due.append(c)
+        late.append(time.perf_counter() - t0 - t)
+        pace((k + 1) / hz, t0, 1.0)
+    due_us = np.array(due) * 1e6
+    return {"due_p50_us": float(np.median(due_us)), "due_mean_us": float(due_us.mean()),
+            "due_max_us": float(due_us.max()), "max_us": float(np.max(costs) * 1e6),
+            "late_p99_ms": float(np.percentile(late, 99) * 1e3), "due_calls": len(due)}
+
+
+def test_five_subscriber_processes_do_not_degrade_the_loop():
+    ep = Z.endpoints(38)["autopilot"]
+    session = Z.open_session(listen=[ep])
+    tel = Telemetry(1, session)
+    procs = []
+    try:
+        _loop(tel, 0.3)  # warm up
+        alone = _loop(tel, 2.0)
+        before = dict(tel.stats["published"])
+        procs = [subscriber(ep, "airship/1/**") for _ in range(5)]
+        wait_ready(procs)
+        Z.wait_for_peers(session, 5, 20.0)
+        wait_until(lambda: all(tel.matching().values()), what="matching subscribers")
+        time.sleep(0.3)
+        before = dict(tel.stats["published"])
+        crowd = _loop(tel, 2.0)
+        sent = sum(tel.stats["published"].values()) - sum(before.values())
+        time.sleep(0.3)
+    finally:
+        counts = stop_all(procs)
+        tel.close()
+        session.close()
+    print(f"\n0 subscribers: {alone}\n5 subscribers: {crowd}\nsent {sent}, received {counts}")
+    assert len(counts) == 5 and all(c.get("n", 0) >= sent for c in counts)
+    # Honest, generous bounds (2 cores shared with five subscriber processes).
+    assert crowd["due_p50_us"] < alone["due_p50_us"] + 2000.0
+    assert crowd["max_us"] < 50_000.0
+    assert crowd["late_p99_ms"] < 50.0
+
+
+# ---------------------------------------------------------------------------------------------
+# absent and stalled subscribers never block publish
+
+def _flood(tel, seconds, t_start):
+    """Publish as fast as possible, simulated time 10 ms per call; (max call s, calls, t)."""
+    worst, calls, t = 0.0, 0, t_start
+    end = time.perf_counter() + seconds
+    status = dict(STATUS)
+    while time.perf_counter() < end:
+        t += 0.01
+        m, log = tick(t)
+        status["mission_seq"] = calls // 50
+        c0 = time.perf_counter()
+        tel.publish(t, m, log, status, {"ticks": calls})
+        worst = max(worst, time.perf_counter() - c0)
+        calls += 1
+    return worst, calls, t
+
+
+def test_absent_and_stalled_subscribers_never_block_publish():
+    ep = Z.endpoints(39)["autopilot"]
+    session = Z.open_session(listen=[ep], connect=[Z.endpoints(39)["sitl"]])  # nobody there
+    tel = Telemetry(1, session, rates=dict.fromkeys(Telemetry.TOPICS, 100.0))
+    procs = []
+    try:
+        worst_absent, calls_absent, t = _flood(tel, 0.5, 0.0)
+        procs = [subscriber(ep, "airship/1/**", nap=0.2)]
+        wait_ready(procs)
+        wait_until(lambda: all(tel.matching().values()), what="the stalled subscriber")
+        sent0 = sum(tel.stats["published"].values())
+        worst_stalled, calls_stalled, t = _flood(tel, 2.0, t)
+        sent = sum(tel.stats["published"].values()) - sent0
+    finally:
+        counts = stop_all(procs)
+        tel.close()
+        session.close()
+    print(f"\nabsent subscriber: {calls_absent} calls, max {worst_absent * 1e3:.2f} ms; "
+          f"stalled subscriber: {calls_stalled} calls ({sent} samples), max "
+          f"{worst_stalled * 1e3:.2f} ms; it received {counts}")
+    assert worst_absent < 0.05 and worst_stalled < 0.05
+    assert counts[0].get("n", 0) < sent / 100  # it really was stalled
+    assert calls_stalled > 1000
+
+
+# ---------------------------------------------------------------------------------------------
+# monitor, truth values, command line, docs
+
+def test_monitor_once_shows_mode_and_position():
+    inst, sysid = 40, 2
+    session = Z.open_session(listen=[Z.endpoints(inst)["autopilot"]])
+    tel = Telemetry(sysid, session)
+    mon = subprocess.Popen([sys.executable, "-m", "gcs_tools.telemetry_tools", "monitor",
+                            "--instance", str(inst), "--sysid", str(sysid), "--once",
+                            "--timeout", "20"], cwd=ROOT, env=ENV, stdout=subprocess.PIPE,
+                           stderr=subprocess.PIPE, text=True)
+    out = {}
+
+    def read():
+        out["out"], out["err"] = mon.communicate()
+
+    reader = threading.Thread(target=read)
+    reader.start()
+    try:
+        t0, k = time.perf_counter(), 0
+        while mon.poll() is None and time.perf_counter() - t0 < 25.0:
+            t = k * 0.01
+            m, log = tick(0.0)
+            tel.publish(t, m, log, STATUS, {"ticks": k, "overruns": 0})
+            pace(t, t0, 4.0)
+            k += 1
+        reader.join(10)
+    finally:
+        if mon.poll() is None:
+            mon.kill()
+        tel.close()
+        session.close()
+    assert mon.returncode == 0, out.get("err")
+    text = out["out"]
+    print("\n" + text)
+    assert "mode AUTO" in text and "armed yes" in text
+    assert "123.4" in text and "-56.7" in text and "-20000.0" in text
+    assert "\x1b[" not in text
+
+
+def test_sitl_truth_is_what_the_plant_applies():
+    inst = 42
+    sc = get_scenario("II", disturbance_scale=0.0127)
+    plant = Plant(V.get_profile("paper-dt"), sc.env, sc.x0)
+    for _ in range(30):
+        plant.step(np.array([500.0, 500.0, 0.1, 0.0, 0.0, 0.0, 0.0]))
+    ep = Z.endpoints(inst)["sitl"]
+    pub_s, sub_s = Z.open_session(listen=[ep]), Z.open_session(connect=[ep])
+    got = {}
+    sub = sub_s.declare_subscriber("airship/4/sitl/**",
+                                   lambda s: got.__setitem__(Z.topic_of(str(s.key_expr)),
+                                                             Z.decode(s.payload)))
+    truth = SitlTruth(4, pub_s)
+    try:
+        wait_until(lambda: all(truth.matching().values()), what="the subscriber")
+        truth.publish(plant.t, plant)
+        wait_until(lambda: len(got) == len(TR.TOPICS), 10.0, "the truth samples")
+    finally:
+        sub.undeclare()
+        truth.close()
+        sub_s.close()
+        pub_s.close()
+    d = got["sitl/disturbance"]
+    assert np.allclose(d["f"], sc.env.scaled_disturbance)
+    assert np.allclose(d["force"], plant.M @ sc.env.scaled_disturbance)
+    assert np.allclose(got["sitl/wind"]["v_w"], plant.wind())
+    assert np.allclose(got["sitl/state"]["p_n"], plant.x[:3])
+    assert np.allclose([got["sitl/actuators"][n] for n in TR.D.ACT_NAMES], plant.act)
+    # The lumped disturbance is the plant's nu_dot less the model's (same wind, same act).
+    from airship import dynamics as D
+    from sitl import environment as E
+    from sitl.plant import gust_started
+
+    on = gust_started(plant.t, plant.E)
+    vw, dvdx, dvdt = E.wind(plant.x[13], plant.E, plant.turb, plant.t, on)
+    model = np.array(D.body_forces(plant.x, plant.act, vw, (0.0, 0.0, 0.0), plant.P)[0])
+    nu_dot = plant.derivatives()[7:13]
+    assert np.allclose(nu_dot - plant.Minv @ model, d["f_lumped"], rtol=1e-9, atol=1e-12)
+    assert np.abs(d["uncertainty"]).max() > 1.0
+
+
+@pytest.mark.parametrize("args, words", [
+    (["record", "out.jsonl", "--duration", "-1"], "duration must be > 0"),
+    (["record", "out.jsonl", "--instance", "x"], "instance must be an integer"),
+    (["monitor", "--sysid", "0"], "sysid must be in 1..255"),
+    (["monitor", "--connect", "localhost"], "endpoint must look like tcp/127.0.0.1:7447"),
+    (["monitor", "--config", "/nonexistent.json5"], "zenoh config file not found"),
+    (["record"], "OUT"),
+])
+def test_bad_arguments_exit_2_naming_the_problem(args, words, capsys):
+    with pytest.raises(SystemExit) as exc:
+        T.main(args)
+    assert exc.value.code == 2
+    assert words in capsys.readouterr().err
+
+
+def test_telemetry_doc_is_current():
+    on_disk = (ROOT / T.DOC).read_text()
+    assert on_disk == T.telemetry_md(), (
+        f"{T.DOC} is stale: run python -m gcs_tools.telemetry_tools docs")
