@@ -138,6 +138,7 @@ def main(argv=None) -> int:
     telemetry = _telemetry(args) if args.telemetry == "on" else None
     loop = Autopilot(vehicle, gcs, args.hil_port or hil_port, args.sitl_port or sitl_port,
                      telemetry=telemetry, realtime=args.realtime, speedup=args.speedup)
+    warm_up(vehicle)
     if mode is not None:
         ok, why = vehicle.set_mode(mode)
         if not ok:
@@ -160,6 +161,21 @@ def main(argv=None) -> int:
             telemetry.close()
     print(json.dumps({**stats, "param_sets_refused": gcs.refused}))
     return 0
+
+
+def warm_up(vehicle: Vehicle) -> None:
+    """Load the compiled kernels and the controller's imports before the loop starts, so that
+    the first tick does not pay for them (about 0.3-0.9 s otherwise)."""
+    import autopilot.mission_reference  # noqa: F401  (imported at the first AUTO tick)
+    from airship.state import State
+    from airship.trajectory import Helix
+    from autopilot.core import AutopilotCore, Measurement
+
+    x = State(p_n=(0.0, 0.0, -20000.0), euler=(0.0, 0.0, 0.0), v_b=(18.0, 0.0, 0.0),
+              w_b=(0.0, 0.0, 0.0)).pack()
+    core = AutopilotCore(vehicle.profile, vehicle.params, Helix())
+    core.step(Measurement(t=0.0, p_n=x[:3], q=x[3:7], v_b=x[7:10], w_b=x[10:13],
+                          airspeed=18.0, alpha=0.0, beta=0.0))
 
 
 def _mission_server(path: Path, vehicle: Vehicle):

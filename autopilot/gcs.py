@@ -222,6 +222,13 @@ class GcsLink:
         elif mid == "MANUAL_CONTROL":
             if msg.target in (0, 1):
                 self.vehicle.set_manual(msg.x, msg.z, msg.r)
+        elif mid == "PING" and msg.target_system == 0:
+            # A ping request (common.xml): answer with its time and seq, to the sender.
+            self._send([d.MAVLink_ping_message(msg.time_usec, msg.seq, src[0], src[1])],
+                       to=addr)
+        elif mid == "TIMESYNC" and msg.tc1 == 0:
+            self._send([d.MAVLink_timesync_message(self.time_boot_ms * 1_000_000, msg.ts1)],
+                       to=addr)
         elif mid == "FILE_TRANSFER_PROTOCOL":
             self._ftp_nak(msg, addr, src)
         elif mid.startswith("MISSION_") and self.missions is not None:

@@ -39,7 +39,8 @@ from autopilot.vehicle import MODES, Vehicle
 
 
 class LoopStats:
-    """Cycle time of the control task and, in real time, the start jitter; in microseconds."""
+    """Cycle time of the control task and, in real time, the start jitter, in microseconds,
+    since the vehicle last armed (the counters of ticks, holds and repeats since the start)."""
 
     def __init__(self, keep: int = 20000):
         self.cycle_us: deque = deque(maxlen=keep)
@@ -106,6 +107,11 @@ class Autopilot:
         if self.realtime or m.t >= self.next_ctrl - 1e-6 or v.armed != self.last_armed:
             c0 = time.perf_counter()
             cmd = v.step(m)
+            if v.armed and not self.last_armed:
+                # Timing statistics describe the flight: afresh at arming.
+                self.stats.cycle_us.clear()
+                self.stats.jitter_us.clear()
+                self.stats.overruns = 0
             self.stats.cycle_us.append((time.perf_counter() - c0) * 1e6)
             self.stats.ticks += 1
             self.next_ctrl = m.t + 1.0 / rate
@@ -212,9 +218,11 @@ class Autopilot:
             if self.realtime and now >= next_tick:
                 self._realtime_tick(now, next_tick, period)
                 next_tick += period
-                if now - next_tick > period:  # fell behind by more than a period: skip
+                late = time.monotonic() - next_tick
+                if late > 0.0:  # the tick ran into the next one's slot: an overrun
                     self.stats.overruns += 1
-                    next_tick = now + period
+                    if late > period:  # more than a whole period behind: skip ahead
+                        next_tick = time.monotonic() + period
             if self.gcs is not None:
                 self.gcs.poll()
             self._watch_link(now)
@@ -232,7 +240,4 @@ class Autopilot:
             return
         self.fresh = False
         m = self.latest
-        cmd = self._control(m, now)
-        if self.stats.cycle_us and self.stats.cycle_us[-1] * 1e-6 > period:
-            self.stats.overruns += 1
-        self._reply(mav.usec(m.t), cmd)
+        self._reply(mav.usec(m.t), self._control(m, now))

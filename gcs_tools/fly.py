@@ -56,7 +56,7 @@ def run_fly(scenario: str, controller: str, vehicle: str = "paper-dt", duration:
     """Fly once; returns the metrics (also written to ``OUT/metrics.json``)."""
     from gcs_tools.harness import metrics
     from gcs_tools.plots import write_figures
-    from gcs_tools.sitl_rig import SitlRig
+    from gcs_tools.sitl_rig import SitlRig, wait_ready
     from gcs_tools.telemetry_tools import RecordedFlight
 
     outdir = Path(out)
@@ -88,6 +88,7 @@ def run_fly(scenario: str, controller: str, vehicle: str = "paper-dt", duration:
         g = rig.ground = GroundClient(port=rig.listen_port)
         g.tlog = open(outdir / "flight.tlog", "wb")
         g.wait_heartbeat(60)
+        wait_ready(g, 60)
         say(f"fly: vehicle up ({vehicle}, scenario {scenario}, s = {disturbance_scale:g})")
         recorder = subprocess.Popen(
             [sys.executable, "-m", "gcs_tools.telemetry_tools", "record", str(record_path),

@@ -94,11 +94,13 @@ class SitlRig:
         self.sitl = self._spawn("sitl", self.sitl_cmd)
 
     def start(self, connect_timeout: float = 30.0) -> GroundClient:
-        """Both processes up and the vehicle's heartbeat heard: the ground client."""
+        """Both processes up, the vehicle's heartbeat heard and its position known (the SITL's
+        data reached it: it can arm): the ground client."""
         self.start_autopilot()
         self.start_sitl()
         self.ground = GroundClient(port=self.listen_port)
         self.ground.wait_heartbeat(connect_timeout)
+        wait_ready(self.ground, connect_timeout)
         return self.ground
 
     def stop_process(self, proc, timeout: float = 10.0) -> int | None:
@@ -137,6 +139,11 @@ class SitlRig:
 
     def __exit__(self, *exc):
         self.stop()
+
+
+def wait_ready(ground: GroundClient, timeout: float = 30.0):
+    """Until the vehicle streams its position: sensor data from the SITL has arrived."""
+    return ground.wait("GLOBAL_POSITION_INT", None, timeout)
 
 
 def wait_until(pred, timeout: float, what: str, step: float = 0.05):

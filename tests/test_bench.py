@@ -1,0 +1,31 @@
+"""``airship bench``'s two-process sections: parsing the processes' stats, failing softly."""
+
+from __future__ import annotations
+
+from gcs_tools import bench
+
+
+def test_last_json_takes_the_stats_line():
+    text = '$ python -m sitl ...\nwarning: {not json\n{"a": 1}\n{"speedup": 9.5}\ntrailer\n'
+    assert bench._last_json(text) == {"speedup": 9.5}
+    assert bench._last_json("no stats here\n[1, 2]\n") is None
+
+
+def test_a_failed_flight_is_recorded_not_raised(monkeypatch, tmp_path):
+    def boom(*args, **kw):
+        raise RuntimeError("no heartbeat")
+
+    monkeypatch.setattr(bench, "rig_flight", boom)
+    out = bench.lockstep_bench(seconds=1.0, workdir=tmp_path)
+    for name in ("telemetry_off", "telemetry_on", "telemetry_on_ctrl_20hz"):
+        assert out[name]["error"] == "no heartbeat"
+        assert "telemetry" in out[name]["settings"]
+    assert out["settings"]["scenario"] == "I"
+    assert bench._section(lambda: 1 / 0) == {"error": "ZeroDivisionError: division by zero"}
+
+
+def test_short_lockstep_flight(tmp_path):
+    res = bench.rig_flight(tmp_path / "rig", 2.0, telemetry=False,
+                           autopilot_args=["--arm", "--mode", "AUTO"], timeout=60.0)
+    assert res["sitl"]["steps"] == 200 and res["sitl"]["speedup"] > 0.0
+    assert res["autopilot"]["ticks"] >= 200 and res["autopilot"]["cycle_us_p50"] > 0.0
