@@ -126,6 +126,11 @@ def main(argv=None) -> int:
 
     missions = _mission_server(state_dir / MISSION_FILE, vehicle)
     vehicle.notes = list(vehicle.events)  # what the stores said, for every station to hear
+    if mode is not None:
+        ok, why = vehicle.set_mode(mode)
+        if not ok:
+            print(f"autopilot: --mode {args.mode}: {why}", file=sys.stderr)
+            return 2
     sitl_port, hil_port = mav.hil_ports(args.instance)
     listen = (GCS_LISTEN_PORT + 10 * args.instance if args.gcs_listen_port is None
               else args.gcs_listen_port)
@@ -135,15 +140,19 @@ def main(argv=None) -> int:
     except OSError as exc:
         print(f"autopilot: cannot bind UDP port {listen}: {exc.strerror}", file=sys.stderr)
         return 2
-    telemetry = _telemetry(args) if args.telemetry == "on" else None
-    loop = Autopilot(vehicle, gcs, args.hil_port or hil_port, args.sitl_port or sitl_port,
-                     telemetry=telemetry, realtime=args.realtime, speedup=args.speedup)
+    try:
+        telemetry = _telemetry(args, vehicle.params) if args.telemetry == "on" else None
+    except (RuntimeError, ValueError) as exc:  # zenoh_link.ZenohLinkError and bad configs
+        print(f"autopilot: telemetry: {exc}", file=sys.stderr)
+        return 2
+    try:
+        loop = Autopilot(vehicle, gcs, args.hil_port or hil_port, args.sitl_port or sitl_port,
+                         telemetry=telemetry, realtime=args.realtime, speedup=args.speedup)
+    except OSError as exc:
+        print(f"autopilot: cannot bind UDP port {args.hil_port or hil_port}: {exc.strerror}",
+              file=sys.stderr)
+        return 2
     warm_up(vehicle)
-    if mode is not None:
-        ok, why = vehicle.set_mode(mode)
-        if not ok:
-            print(f"autopilot: --mode {args.mode}: {why}", file=sys.stderr)
-            return 2
     if args.arm:
         vehicle.arm_at_first_data = True
 
@@ -189,15 +198,15 @@ def _mission_server(path: Path, vehicle: Vehicle):
     return server
 
 
-def _telemetry(args):
-    try:
-        from airship import zenoh_link
-        from autopilot.telemetry import Telemetry
-    except ImportError:
-        return None
+def _telemetry(args, params: dict):
+    from airship import zenoh_link
+    from autopilot.telemetry import Telemetry
+
     ep = zenoh_link.endpoints(args.instance)
     session = zenoh_link.open_session(listen=[ep["autopilot"]], config_file=args.zenoh_config)
-    return Telemetry(sysid=1, session=session)
+    fast = {name: params["SCHED_TELEM_HZ"] for name in Telemetry.TOPICS
+            if name not in ("timing", "status")}
+    return Telemetry(sysid=1, session=session, rates=fast)
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ failsafe (STATUSTEXT, HEARTBEAT state CRITICAL); the next sensor packet ends it.
 
 from __future__ import annotations
 
+import os
 import select
 import socket
 import time
@@ -36,6 +37,19 @@ import numpy as np
 from airship import mavlink as mav
 from autopilot.core import Measurement
 from autopilot.vehicle import MODES, Vehicle
+
+
+SPIN_S = float(os.environ.get("AIRSHIP_SPIN_S", "0.002"))  # s polled before sleeping
+
+
+def _spin_ready(sock, seconds: float) -> bool:
+    """True as soon as ``sock`` is readable, polling for at most ``seconds`` without sleep."""
+    end = time.perf_counter() + seconds
+    while True:
+        if select.select([sock], [], [], 0)[0]:
+            return True
+        if time.perf_counter() > end:
+            return False
 
 
 class LoopStats:
@@ -208,6 +222,13 @@ class Autopilot:
                 timeout = max(0.0, min(0.02, next_tick - now))
             else:
                 timeout = 0.02
+                if self.last_tu is not None and _spin_ready(self.sock, SPIN_S):
+                    # The next sensor datagram usually follows within the SITL's step: poll
+                    # for it rather than sleep (waking from sleep costs more than the step).
+                    self._receive(time.monotonic())
+                    if self.gcs is not None:
+                        self.gcs.poll()
+                    continue
             try:
                 ready, _, _ = select.select(waits, [], [], timeout)
             except InterruptedError:

@@ -1,13 +1,16 @@
-"""``make demo``: the paper's helix flown by DO-BSMC2, and what the model says about it.
+"""``make demo``: the paper's helix flown by DO-BSMC2 over MAVLink, and what the model says.
 
 1. the trims of every profile, straight at 20 m/s and on the paper's helix turn;
 2. the actuator authority against Scenario I's disturbance and the largest holdable scale;
-3. an open-loop flight of 600 s: the helix trim held through Scenario III's gust, compared
-   with the ideal circle, which shows what the controller must correct;
-4. the closed loop: DO-BSMC2 flies the helix through Scenario III at that scale for 600 s (in
-   process: the autopilot core against the plant core), with the paper's figures.
+3. the main job, ``airship fly``: SITL and autopilot as two processes, the controller's
+   parameters set with PARAM_SET, the helix uploaded as a mission, armed in AUTO, Scenario III
+   at that scale for 600 s in lockstep, telemetry recorded over Zenoh, with the paper's figures;
+4. the same flight in process on the analytic helix (the autopilot core against the plant
+   core), for comparison;
+5. an open-loop flight of 600 s: the helix trim held through Scenario III's gust, compared
+   with the ideal circle, which shows what the controller must correct.
 
-Writes ``OUT/report.md``, ``OUT/report.json`` and the figures.
+Writes ``OUT/report.md``, ``OUT/report.json``, ``OUT/flight/`` and the figures.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from airship.authority import (HELIX_CLIMB, HELIX_RADIUS, HELIX_SPEED, axis_auth
                                helix_request, largest_scale)
 from airship.constants import DEG
 from airship.trim import TrimRequest, flight_state, trim
+from gcs_tools.fly import run_fly
 from sitl.environment import PAPER_DISTURBANCE
 from sitl.plant import Plant
 from sitl.scenarios import get_scenario
@@ -86,17 +90,66 @@ def _closed_loop(profile: V.VehicleProfile, scale: float, out_dir: str) -> dict:
     from gcs_tools.harness import fly, metrics
     from gcs_tools.plots import write_figures
 
-    f = fly("do-bsmc2", get_scenario("III", disturbance_scale=scale), profile, duration=600.0)
+    f = fly("do-bsmc2", get_scenario("III", disturbance_scale=scale), profile, duration=600.0,
+            wire=True)
     m = metrics(f)
     m["figures"] = write_figures([f], out_dir, f"DO-BSMC2, Scenario III, s = {scale:.4f}")
     return m
 
 
-def _md_report(trims, auth, flight, wall, closed=None) -> str:
-    lines = ["# Airship flight stack: plant report", "",
-             "Profiles, trims and authority of the paper's airship (Table 1 with the force "
-             "terms of the spec), and an open-loop flight of the helix trim.", "",
-             "## Trims", "",
+def _mavlink_section(m: dict, closed: dict | None) -> list[str]:
+    two = m["two_process"]
+    lost = ("no loss of control" if m["lost_control_at_s"] is None
+            else f"lost control at {m['lost_control_at_s']:.0f} s ({m['lost_control_reason']})")
+    lines = [
+        "## The helix over MAVLink: DO-BSMC2 through Scenario III", "",
+        f"`airship fly --scenario III --controller do-bsmc2 --disturbance-scale "
+        f"{m['disturbance_scale']:g}`: the SITL and the autopilot as two processes in "
+        f"lockstep; {len(table_names())} parameters set with PARAM_SET, the helix uploaded "
+        f"as a `{m['mission_form']}` mission ({m['mission_items']} items), AUTO, armed; "
+        "telemetry recorded over Zenoh (`flight/telemetry.jsonl`), MAVLink kept as "
+        "`flight/flight.tlog`. Profile "
+        f"`{m['profile']}`, {m['duration_s']:.0f} s.", "",
+        f"**Why s = {m['disturbance_scale']:g}.** It is the largest scale of the paper's "
+        "disturbance (eq. 62) the airship holds on the helix at the guidance's attitude "
+        "(`airship authority`, below). At the paper's s = 1 the pitch axis alone needs "
+        "0.1 rad/s^2 against about 0.004 rad/s^2 of authority at 20 m/s: every controller "
+        "loses control within seconds (docs/results.md).", "",
+        f"- RMS position error after 60 s: {m['rms_error_after_60s_m']:.3f} m, largest "
+        f"{m['max_error_after_60s_m']:.2f} m, final {m['final_error_m']:.3f} m; {lost}",
+        f"- mission items reached: {len(m['items_reached'])}; actuators at a position limit "
+        f"{m['saturated_fraction']:.0%} of the time; peak thrust "
+        f"{m['peak_thrust_N'] / 1e3:.1f} kN per propeller",
+        f"- flight: {m['wall_s']:.1f} s wall, {m['realtime_factor']:.1f} times real time; "
+        f"control cycle p50 {two['autopilot'].get('cycle_us_p50', 0):.0f} us; SITL resends "
+        f"{two['sitl'].get('resends', '-')}, malformed packets "
+        f"{two['sitl'].get('link', {}).get('bad', '-')}",
+    ]
+    if closed is not None:
+        lines += [
+            f"- the same 600 s in process on the analytic helix of eq. (66): RMS after 60 s "
+            f"{closed['rms_error_after_60s_m']:.3f} m, final {closed['final_error_m']:.3f} m "
+            f"({closed['realtime_factor']:.0f} times real time). The mission's reference "
+            "starts on its first item, as the analytic helix does; the loiter item flies "
+            "the same helix."]
+    lines += [""] + [f"![{n}](flight/figures/{n})" for n in m.get("figures", [])] + [""]
+    return lines
+
+
+def table_names() -> list[str]:
+    from params import table
+
+    return [p.name for p in table.TABLE]
+
+
+def _md_report(trims, auth, flight, wall, closed=None, mavlink=None) -> str:
+    lines = ["# Airship flight stack: demo report", "",
+             "The paper's helix flown by DO-BSMC2 through Scenario III over MAVLink, then the "
+             "profiles, trims and authority of the paper's airship (Table 1 with the force "
+             "terms of the spec) and an open-loop flight of the helix trim.", ""]
+    if mavlink is not None:
+        lines += _mavlink_section(mavlink, closed)
+    lines += ["## Trims", "",
              "| profile | flight | feasible | roll deg | pitch deg | sideslip deg | T_x N | "
              "T_z N | T_d N | rudders deg | beyond limits |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -138,7 +191,7 @@ def _md_report(trims, auth, flight, wall, closed=None) -> str:
               "are not corrected, and the hull is directionally unstable (Munk moment). "
               "Closing the loop is the autopilot's job.", "",
               ]
-    if closed is not None:
+    if closed is not None and mavlink is None:
         lost = ("no loss of control" if closed["lost_control_at_s"] is None
                 else f"lost control at {closed['lost_control_at_s']:.0f} s "
                      f"({closed['lost_control_reason']})")
@@ -168,19 +221,25 @@ def run_demo(out_dir: str, vehicle: str = "paper-dt") -> int:
     auth = _authority()
     scale = next(r["largest_scale_guidance_attitude"] for r in auth
                  if r["profile"] == profile.name)
+    scale = round(scale, 4)
+    print(f"airship fly: DO-BSMC2 through Scenario III at s = {scale:g} over MAVLink, 600 s "
+          "...", flush=True)
+    mavlink = run_fly("III", "do-bsmc2", vehicle, 600.0, None, os.path.join(out_dir, "flight"),
+                      scale, "loiter")
+    mavlink["figures"] = sorted(os.listdir(os.path.join(out_dir, "flight", "figures")))
+    print("the same flight in process, on the analytic helix ...", flush=True)
+    closed = _closed_loop(profile, scale, os.path.join(out_dir, "in-process"))
     print(f"open-loop flight, {profile.name}, Scenario III, s = {scale:.4f} ...", flush=True)
     flight = _open_loop(profile, scale if scale > 0 else 0.0)
-    print("closed loop: DO-BSMC2 through Scenario III, 600 s ...", flush=True)
-    closed = _closed_loop(profile, scale, out_dir)
     wall = time.perf_counter() - t0
-    report = {"trims": trims, "authority": auth, "open_loop": flight, "closed_loop": closed,
-              "wall_s": wall}
+    report = {"mavlink_flight": mavlink, "in_process": closed, "trims": trims,
+              "authority": auth, "open_loop": flight, "wall_s": wall}
     with open(os.path.join(out_dir, "report.json"), "w") as fh:
         json.dump(report, fh, indent=2, default=float)
-    md = _md_report(trims, auth, flight, wall, closed)
+    md = _md_report(trims, auth, flight, wall, closed, mavlink)
     with open(os.path.join(out_dir, "report.md"), "w") as fh:
         fh.write(md)
     print(md)
     print(f"wrote {os.path.join(out_dir, 'report.md')} and report.json")
     return 0 if math.isfinite(flight["radial_error_max_m"]) and math.isfinite(
-        closed["final_error_m"]) else 1
+        mavlink["final_error_m"]) else 1

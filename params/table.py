@@ -123,9 +123,11 @@ TABLE: tuple[Param, ...] = (
     # Scheduler (docs/architecture.md): rates in simulated time, Hz.
     _p("SCHED_CTRL_HZ", float, "Hz", 1.0, 100.0, 100.0,
        "guidance, observers, control and allocation (at most the SITL's sensor rate)"),
-    _p("SCHED_TELEM_HZ", float, "Hz", 0.1, 100.0, 10.0, "Zenoh telemetry of the fast topics"),
+    _p("SCHED_TELEM_HZ", float, "Hz", 0.1, 100.0, 10.0,
+       "Zenoh telemetry of the topics other than timing and status (read at start)"),
     _p("SCHED_GCS_HZ", float, "Hz", 0.1, 50.0, 4.0,
-       "default rate of the ground-station streams (SET_MESSAGE_INTERVAL overrides)"),
+       "default rate of the ground-station streams, wall clock (SET_MESSAGE_INTERVAL "
+       "overrides)"),
     # Home: the geodetic origin of the local NED frame (missions, GLOBAL_POSITION_INT).
     _p("HOME_LAT", float, "deg", -89.0, 89.0, 0.0, "home latitude (WGS-84)"),
     _p("HOME_LON", float, "deg", -180.0, 180.0, 0.0, "home longitude (WGS-84)"),

@@ -67,7 +67,11 @@ def main(argv=None) -> int:
     except ValueError as exc:
         ap.error(str(exc))
     sitl_port, ap_port = mav.hil_ports(args.instance)
-    truth = _truth(args) if args.telemetry == "on" else None
+    try:
+        truth = _truth(args) if args.telemetry == "on" else None
+    except (RuntimeError, ValueError) as exc:  # zenoh_link.ZenohLinkError and bad configs
+        print(f"sitl: telemetry: {exc}", file=sys.stderr)
+        return 2
     try:
         server = Server(V.get_profile(args.vehicle), sc, args.sitl_port or sitl_port,
                         args.autopilot_port or ap_port, truth=truth)
@@ -109,11 +113,9 @@ def main(argv=None) -> int:
 
 
 def _truth(args):
-    try:
-        from airship import zenoh_link
-        from sitl.truth import SitlTruth
-    except ImportError:
-        return None
+    from airship import zenoh_link
+    from sitl.truth import SitlTruth
+
     ep = zenoh_link.endpoints(args.instance)
     session = zenoh_link.open_session(listen=[ep["sitl"]], config_file=args.zenoh_config)
     return SitlTruth(sysid=1, session=session)

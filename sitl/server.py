@@ -19,6 +19,7 @@ does not depend on how long the ground station took to set it up.
 
 from __future__ import annotations
 
+import os
 import socket
 import time
 from dataclasses import dataclass, field
@@ -31,6 +32,23 @@ from sitl.plant import Plant
 from sitl.scenarios import Scenario
 
 HOLD_RESEND = 0.05  # s between sensor datagrams while the plant waits for arming
+SPIN_S = float(os.environ.get("AIRSHIP_SPIN_S", "0.002"))  # s polled before sleeping
+
+
+def _spin_recv(sock, seconds: float) -> bytes | None:
+    """A datagram if one arrives within ``seconds`` of busy polling, else None."""
+    if seconds <= 0.0:
+        return None
+    sock.setblocking(False)
+    end = time.perf_counter() + seconds
+    while True:
+        try:
+            return sock.recvfrom(65536)[0]
+        except BlockingIOError:
+            if time.perf_counter() > end:
+                return None
+        except OSError:
+            return None
 
 
 @dataclass
@@ -76,14 +94,21 @@ class Server:
         return tu, self.codec.encode_datagram(mav.encode_sensors(tu, *self.plant.sensors()))
 
     def _answers(self, timeout: float):
-        """Decoded HIL_ACTUATOR_CONTROLS arriving within ``timeout`` s (maybe none)."""
-        self.sock.settimeout(timeout)
-        try:
-            data, _ = self.sock.recvfrom(65536)
-        except (socket.timeout, BlockingIOError):
-            return []
-        except OSError:  # ICMP port unreachable: the autopilot is not there (yet)
-            return []
+        """Decoded HIL_ACTUATOR_CONTROLS arriving within ``timeout`` s (maybe none).
+
+        The first SPIN_S of the wait polls without sleeping: the answer usually comes within
+        a control cycle, and a process woken from sleep takes longer to answer than the cycle
+        itself (lockstep is about the round trip).
+        """
+        data = _spin_recv(self.sock, min(SPIN_S, timeout))
+        if data is None:
+            self.sock.settimeout(timeout)
+            try:
+                data, _ = self.sock.recvfrom(65536)
+            except (socket.timeout, BlockingIOError):
+                return []
+            except OSError:  # ICMP port unreachable: the autopilot is not there (yet)
+                return []
         return [m for m in self.codec.decode(data)
                 if m.get_msgId() == mav.MSG_ID_HIL_ACTUATOR_CONTROLS]
 

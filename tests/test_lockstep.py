@@ -85,6 +85,12 @@ def test_lockstep_flies_the_same_at_any_pace(tmp_path):
     (["sitl", "--instance", "-1"], "instance must be >= 0"),
     (["autopilot", "--controller", "pid"], "no parameter set 'pid'"),
     (["autopilot", "--vehicle", "blimp"], "invalid choice: 'blimp'"),
+    (["autopilot", "--mode", "CRUISE", "--telemetry", "off"], "unknown mode 'CRUISE'"),
+    (["autopilot", "--mode", "LAND", "--telemetry", "off", "--gcs-listen-port", "0"],
+     "Mode LAND is not supported"),
+    (["autopilot", "--speedup", "0"], "speedup must be in (0, 10000)"),
+    (["autopilot", "--defaults", "/no/such.parm"], "cannot read defaults file"),
+    (["sitl", "--speedup", "-1"], "speedup must be in (0, 10000)"),
 ])
 def test_the_processes_refuse_bad_arguments(args, words):
     run = subprocess.run([sys.executable, "-m", "gcs_tools.cli", *args], capture_output=True,
