@@ -26,7 +26,6 @@ import json
 import os
 import platform
 import shutil
-import signal
 import statistics
 import subprocess
 import sys
@@ -40,6 +39,7 @@ from numba import njit
 from airship import vehicle as V
 from sitl.environment import Turbulence
 from sitl.plant import Plant, derivatives, rk4_into, rk4_step
+from gcs_tools.sitl_rig import stop_process
 from sitl.scenarios import get_scenario
 
 
@@ -189,17 +189,6 @@ def _tail(text: str, n: int = 6) -> list[str]:
     return [line[:300] for line in text.strip().splitlines()[-n:]]
 
 
-def _stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    return proc.returncode
-
-
 def _subscribers(rig, n: int, timeout: float = 30.0) -> list[tuple[subprocess.Popen, object]]:
     """``n`` ``record /dev/null`` processes on the rig's instance, each subscribed."""
     from gcs_tools.sitl_rig import wait_until
@@ -263,7 +252,7 @@ def rig_flight(workdir, seconds: float, telemetry: bool, autopilot_args=(), sitl
     except BaseException as exc:
         codes = rig.stop()
         for proc, log in subs:
-            _stop(proc)
+            stop_process(proc)
             log.close()
         msg = f"{type(exc).__name__}: {exc}"
         raise RuntimeError(msg + " | sitl: " + " / ".join(_tail(rig.log_text("sitl")))
@@ -273,7 +262,7 @@ def rig_flight(workdir, seconds: float, telemetry: bool, autopilot_args=(), sitl
     if subs:
         got = []
         for proc, log in subs:
-            _stop(proc)
+            stop_process(proc)
             log.seek(0)
             got.append((_last_json(log.read().decode(errors="replace")) or {}).get("messages"))
             log.close()

@@ -19,24 +19,7 @@ import sys
 from airship import vehicle as V
 from airship.constants import DEG
 from gcs_tools import mission_cli, telemetry_tools, vehicle_cli
-
-
-def _number(kind: str, low: float | None = None, strict: bool = False, allow_inf=False):
-    """argparse type: a finite float (or inf) with an optional lower bound."""
-
-    def parse(text: str) -> float:
-        try:
-            val = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{kind} must be a number, got {text!r}") from None
-        if math.isnan(val) or (math.isinf(val) and not allow_inf):
-            raise argparse.ArgumentTypeError(f"{kind} must be finite, got {text!r}")
-        if low is not None and (val < low or (strict and val == low)):
-            rel = ">" if strict else ">="
-            raise argparse.ArgumentTypeError(f"{kind} must be {rel} {low:g}, got {text!r}")
-        return val
-
-    return parse
+from gcs_tools.argtypes import integer, number
 
 
 def _vehicle(text: str) -> str:
@@ -55,19 +38,6 @@ def _controller(text: str) -> str:
     return text
 
 
-def _int(kind: str, low: int):
-    def parse(text: str) -> int:
-        try:
-            val = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{kind} must be an integer, got {text!r}") from None
-        if val < low:
-            raise argparse.ArgumentTypeError(f"{kind} must be >= {low}, got {text!r}")
-        return val
-
-    return parse
-
-
 def _param(text: str) -> tuple[str, float]:
     from params import table
 
@@ -83,7 +53,7 @@ def _param(text: str) -> tuple[str, float]:
 
 
 def _radius(text: str) -> float:
-    val = _number("turn radius", allow_inf=True)(text)
+    val = number("turn radius", allow_inf=True)(text)
     if abs(val) < 1.0:
         raise argparse.ArgumentTypeError(f"turn radius must be at least 1 m, got {text!r}")
     return val
@@ -96,37 +66,37 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("trim", help="steady level, climbing or turning flight of a profile")
     p.add_argument("--vehicle", type=_vehicle, default="paper-dt",
                    help=f"profile: {', '.join(V.PROFILES)} (default paper-dt)")
-    p.add_argument("--speed", type=_number("speed", 0.0, strict=True), required=True,
+    p.add_argument("--speed", type=number("speed", 0.0, strict=True), required=True,
                    help="horizontal ground speed, m/s (still air)")
     p.add_argument("--turn-radius", type=_radius, default=math.inf,
                    help="turn radius, m (positive: right turn; default straight)")
-    p.add_argument("--climb", type=_number("climb rate"), default=0.0, help="climb rate, m/s")
+    p.add_argument("--climb", type=number("climb rate"), default=0.0, help="climb rate, m/s")
     p.add_argument("--json", action="store_true", help="print JSON")
 
     p = sub.add_parser("authority", help="actuator authority against a scenario's disturbance")
     p.add_argument("--vehicle", type=_vehicle, default="paper-dt",
                    help=f"profile: {', '.join(V.PROFILES)} (default paper-dt)")
-    p.add_argument("--speed", type=_number("speed", 0.0), default=20.0,
+    p.add_argument("--speed", type=number("speed", 0.0), default=20.0,
                    help="airspeed, m/s (default 20)")
     p.add_argument("--scenario", choices=("I", "II", "III"), default="I",
                    help="scenario whose disturbance eq. (62) to compare (default I)")
-    p.add_argument("--disturbance-scale", type=_number("disturbance scale", 0.0), default=1.0,
+    p.add_argument("--disturbance-scale", type=number("disturbance scale", 0.0), default=1.0,
                    help="scale s of the disturbance (default 1, the paper's)")
-    p.add_argument("--attitude-tolerance", type=_number("attitude tolerance", 0.0),
+    p.add_argument("--attitude-tolerance", type=number("attitude tolerance", 0.0),
                    default=0.0, help="deg the helix trim may bank or pitch off the guidance "
                                      "attitude (default 0)")
     p.add_argument("--json", action="store_true", help="print JSON")
 
     p = sub.add_parser("compare", help="fly controllers through a scenario in process")
     p.add_argument("--scenario", choices=("nominal", "I", "II", "III"), default="nominal")
-    p.add_argument("--disturbance-scale", type=_number("disturbance scale", 0.0), default=1.0,
+    p.add_argument("--disturbance-scale", type=number("disturbance scale", 0.0), default=1.0,
                    help="scale s of the disturbance (default 1, the paper's)")
     p.add_argument("--vehicle", type=_vehicle, default="paper-dt")
     p.add_argument("--controllers", nargs="+", type=_controller, default=None,
                    metavar="NAME", help="ready parameter sets (default: all eight)")
-    p.add_argument("--duration", type=_number("duration", 0.0, strict=True), default=600.0,
+    p.add_argument("--duration", type=number("duration", 0.0, strict=True), default=600.0,
                    help="simulated seconds (default 600)")
-    p.add_argument("--seed", type=_int("seed", 0), default=None,
+    p.add_argument("--seed", type=integer("seed", 0), default=None,
                    help="add seeded turbulence with this seed")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--param", action="append", type=_param, default=[], metavar="NAME=VALUE",
@@ -147,15 +117,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", choices=("nominal", "I", "II", "III"), default="I")
     p.add_argument("--controller", type=_controller, default="do-bsmc2")
     p.add_argument("--vehicle", type=_vehicle, default="paper-dt")
-    p.add_argument("--duration", type=_number("duration", 0.0, strict=True), default=600.0,
+    p.add_argument("--duration", type=number("duration", 0.0, strict=True), default=600.0,
                    help="simulated seconds (default 600)")
-    p.add_argument("--speedup", type=_number("speedup", 0.0, strict=True), default=None,
+    p.add_argument("--speedup", type=number("speedup", 0.0, strict=True), default=None,
                    help="largest pace, times real time (default: as fast as it goes)")
-    p.add_argument("--disturbance-scale", type=_number("disturbance scale", 0.0), default=None,
+    p.add_argument("--disturbance-scale", type=number("disturbance scale", 0.0), default=None,
                    help="scale s of eq. (62) (default: the largest the vehicle holds)")
     p.add_argument("--form", choices=("loiter", "waypoints"), default="loiter",
                    help="the helix as one NAV_LOITER_TURNS or as waypoints (default loiter)")
-    p.add_argument("--seed", type=_int("seed", 0), default=None,
+    p.add_argument("--seed", type=integer("seed", 0), default=None,
                    help="add seeded turbulence with this seed")
     p.add_argument("--out", default="out/fly", help="output folder (default out/fly)")
 

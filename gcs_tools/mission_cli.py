@@ -12,38 +12,7 @@ import argparse
 import functools
 import math
 
-
-def _number(kind: str, low: float | None = None, strict: bool = False):
-    """argparse type: a finite float with an optional lower bound."""
-
-    def parse(text: str) -> float:
-        try:
-            val = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{kind} must be a number, got {text!r}") from None
-        if not math.isfinite(val):
-            raise argparse.ArgumentTypeError(f"{kind} must be finite, got {text!r}")
-        if low is not None and (val < low or (strict and val == low)):
-            rel = ">" if strict else ">="
-            raise argparse.ArgumentTypeError(f"{kind} must be {rel} {low:g}, got {text!r}")
-        return val
-
-    return parse
-
-
-def _int(kind: str, low: int):
-    """argparse type: an integer >= ``low``."""
-
-    def parse(text: str) -> int:
-        try:
-            val = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{kind} must be an integer, got {text!r}") from None
-        if val < low:
-            raise argparse.ArgumentTypeError(f"{kind} must be >= {low}, got {text!r}")
-        return val
-
-    return parse
+from gcs_tools.argtypes import integer, number
 
 
 def _triple(kind: str, names: str):
@@ -82,18 +51,18 @@ def add_parser(subparsers) -> argparse._SubParsersAction:
     h = msub.add_parser("helix", help="the paper's helix (eq. 66) as a QGC WPL 110 file",
                         description="Write the paper's helix, eq. (66), as a home-relative "
                                     "QGC WPL 110 mission.")
-    h.add_argument("--speed", type=_number("speed", 0.0, strict=True), default=20.0,
+    h.add_argument("--speed", type=number("speed", 0.0, strict=True), default=20.0,
                    help="horizontal ground speed V_h, m/s (default 20)")
     turn = h.add_mutually_exclusive_group()
-    turn.add_argument("--period", type=_number("period", 0.0, strict=True), default=None,
+    turn.add_argument("--period", type=number("period", 0.0, strict=True), default=None,
                       help="turn period T, s (default 300)")
-    turn.add_argument("--radius", type=_number("radius", 0.0, strict=True), default=None,
+    turn.add_argument("--radius", type=number("radius", 0.0, strict=True), default=None,
                       help="turn radius, m (instead of --period: R = V_h T / (2 pi))")
-    h.add_argument("--climb", type=_number("climb"), default=1.0,
+    h.add_argument("--climb", type=number("climb"), default=1.0,
                    help="climb rate V_z, m/s, positive up (default 1)")
-    h.add_argument("--turns", type=_number("turns", 0.0, strict=True), default=1.0,
+    h.add_argument("--turns", type=number("turns", 0.0, strict=True), default=1.0,
                    help="number of turns, fractional ok (default 1)")
-    h.add_argument("--points-per-turn", type=_int("points per turn", 3), default=36,
+    h.add_argument("--points-per-turn", type=integer("points per turn", 3), default=36,
                    help="waypoints per turn for --form waypoints (default 36)")
     h.add_argument("--start", type=_triple("start", "N,E,D"), default=(40.0, -50.0, -19960.0),
                    metavar="N,E,D", help="start point, m NED about home "

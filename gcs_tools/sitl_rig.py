@@ -28,6 +28,18 @@ def free_udp_ports(n: int) -> list[int]:
     return out
 
 
+def stop_process(proc: subprocess.Popen, timeout: float = 10.0) -> int:
+    """SIGTERM (a clean stop), then SIGKILL after ``timeout`` s; the exit code."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.returncode
+
+
 def free_instance() -> int:
     """An instance number whose Zenoh TCP ports (7447/7448 + 10 N) are free now."""
     for n in range(30 + os.getpid() % 50, 400):
@@ -104,16 +116,7 @@ class SitlRig:
         return self.ground
 
     def stop_process(self, proc, timeout: float = 10.0) -> int | None:
-        if proc is None:
-            return None
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-        return proc.returncode
+        return None if proc is None else stop_process(proc, timeout)
 
     def wait_sitl(self, timeout: float) -> int:
         """Until the SITL has flown its duration (it exits by itself)."""

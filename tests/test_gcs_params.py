@@ -11,7 +11,7 @@ import pytest
 
 from airship import mavlink as mav
 from params import table
-from test_lockstep import free_ports
+from gcs_tools.sitl_rig import free_udp_ports as free_ports
 
 
 class Ground:

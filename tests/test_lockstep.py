@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
 
@@ -12,22 +11,13 @@ import pytest
 
 from airship import vehicle as V
 from gcs_tools.harness import fly
+from gcs_tools.sitl_rig import free_udp_ports
 from params import table
 from sitl.scenarios import get_scenario
 
 
-def free_ports(n):
-    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
-    for s in socks:
-        s.bind(("127.0.0.1", 0))
-    out = [s.getsockname()[1] for s in socks]
-    for s in socks:
-        s.close()
-    return out
-
-
 def fly_two_processes(tmp_path, scenario, scale, duration, sitl_args=()):
-    sitl_port, hil_port = free_ports(2)
+    sitl_port, hil_port = free_udp_ports(2)
     tmp_path.mkdir(parents=True, exist_ok=True)
     log = tmp_path / "sitl.npz"
     autopilot = subprocess.Popen(
@@ -99,7 +89,7 @@ def test_the_processes_refuse_bad_arguments(args, words):
 
 
 def test_the_sitl_gives_up_cleanly_without_an_autopilot(tmp_path):
-    sitl_port, hil_port = free_ports(2)
+    sitl_port, hil_port = free_udp_ports(2)
     run = subprocess.run(
         [sys.executable, "-m", "sitl", "--duration", "1", "--sitl-port", str(sitl_port),
          "--autopilot-port", str(hil_port), "--give-up-after", "1", "--telemetry", "off"],
