@@ -6,11 +6,14 @@ name for MAV_TYPE_AIRSHIP (interop.md): 0 LAND, 1 MANUAL, 2 VELOCITY, 3 LOITER, 
 
 - **MANUAL**: the actuators follow MANUAL_CONTROL (z thrust 0..1000, x elevators, r rudders,
   -1000..1000), held until the next message; no closed loop.
-- **HOLD**: brake along the present course at MIS_ACC_LON and keep station where the
-  reference comes to rest (``airship.trajectory.Stop``).
+- **HOLD**: keep station circling: a circle of MIS_HOLD_RADIUS through the present position
+  along the present course, at the present height and MIS_SPEED (an airship has no control
+  authority at rest).
 - **AUTO**: fly the mission (``autopilot.mission_reference``) from the position where AUTO
-  began, or, when the autopilot was started with ``--reference helix``, the paper's analytic
-  helix of eq. (66) on the simulation clock (the in-process harness's reference).
+  began, then keep station circling where it ends (the last loiter's circle, or a circle
+  through the last waypoint); or, when the autopilot was started with ``--reference helix``,
+  the paper's analytic helix of eq. (66) on the simulation clock (the in-process harness's
+  reference).
 
 Disarmed, every actuator rests (no thrust, no tilt, surfaces centred) and the controller does
 not run. Arming needs sensor data (a pre-arm check); the mode may be chosen before arming. The
@@ -22,14 +25,15 @@ is the in-process harness's flight exactly.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
 from airship import frames
 from airship import mavlink as mav
 from airship.dynamics import A_EL, A_ER, A_RB, A_RU, A_TP, A_TS, N_ACT
-from airship.mission import MissionItem
-from airship.trajectory import Helix, Stop
+from airship.mission import NAV_LOITER_TURNS, MissionItem, item_at
+from airship.trajectory import Helix
 from airship.vehicle import VehicleProfile
 from autopilot.core import AutopilotCore, Measurement
 from params import table
@@ -209,15 +213,57 @@ class Vehicle:
                 p0 = first.ned(home)
                 v_n = np.array([p["MIS_SPEED"], 0.0, 0.0])  # only its magnitude is used
             try:
-                return MissionReference(self.mission, home, m.t, p0, v_n,
-                                        speed=p["MIS_SPEED"], accel_lat=p["MIS_ACC_LAT"],
-                                        accel_lon=p["MIS_ACC_LON"],
+                return MissionReference(self.mission + self._end_orbit(home, p0),
+                                        home, m.t, p0, v_n, speed=p["MIS_SPEED"],
+                                        accel_lat=p["MIS_ACC_LAT"], accel_lon=p["MIS_ACC_LON"],
                                         climb_max=p["MIS_CLIMB_MAX"],
                                         start_seq=self.mission_current)
             except ValueError as exc:
                 self.mode = HOLD
                 self._say(mav.MAV_SEVERITY_ERROR, f"AUTO: mission cannot be flown ({exc}); HOLD")
-        return Stop(m.t, m.p_n, v_n, decel=p["MIS_ACC_LON"])
+        return self._hold_reference(m, v_n)
+
+    # Station keeping. An airship this size has no control authority at rest (the surfaces
+    # need airspeed; the in-process check braked to rest, stalled at 2 m/s and drifted off
+    # at 15 m/s), so it keeps station as a fixed-wing aircraft does: circling at speed, on
+    # a circle of MIS_HOLD_RADIUS (the helix's 955 m by default, which it flies well).
+    ORBIT_TURNS = 1000.0  # about 80 h at 20 m/s: for ever, for a flight
+
+    def _orbit(self, home: mav.Home, p_on, course: float, alt_ned: float) -> MissionItem:
+        """A loiter item whose circle passes through ``p_on`` (NED) tangent to ``course``
+        (rad), turning right, at the height ``alt_ned`` (NED down)."""
+        r = self.params["MIS_HOLD_RADIUS"]
+        centre = [p_on[0] - r * math.sin(course), p_on[1] + r * math.cos(course), alt_ned]
+        return item_at(centre, home, command=NAV_LOITER_TURNS, param1=self.ORBIT_TURNS,
+                       param3=r)
+
+    def _end_orbit(self, home: mav.Home, p0) -> list[MissionItem]:
+        """Where the mission ends: its last loiter's circle again, or a circle through the
+        last waypoint along the course that arrives there."""
+        nav = [it for it in self.mission[self.mission_current:] if it.is_nav]
+        if not nav:
+            return []
+        last = nav[-1]
+        if last.command == NAV_LOITER_TURNS:
+            return [replace(last, param1=self.ORBIT_TURNS)]
+        before = nav[-2].ned(home) if len(nav) > 1 else np.asarray(p0, dtype=float)
+        end = last.ned(home)
+        d = end - before
+        course = math.atan2(d[1], d[0]) if math.hypot(d[0], d[1]) > 1.0 else 0.0
+        return [self._orbit(home, end, course, end[2])]
+
+    def _hold_reference(self, m: Measurement, v_n):
+        """HOLD: circle through the present position along the present course."""
+        from autopilot.mission_reference import MissionReference
+
+        p = self.params
+        home = home_of(p)
+        course = math.atan2(v_n[1], v_n[0]) if math.hypot(v_n[0], v_n[1]) > 0.5 else \
+            frames.euler_from_quat(m.q)[2]
+        orbit = self._orbit(home, m.p_n, course, float(m.p_n[2]))
+        return MissionReference([orbit], home, m.t, m.p_n, v_n, speed=p["MIS_SPEED"],
+                                accel_lat=p["MIS_ACC_LAT"], accel_lon=p["MIS_ACC_LON"],
+                                climb_max=p["MIS_CLIMB_MAX"])
 
     def _progress(self, t: float) -> None:
         """Mission items the reference has reached by ``t``, in order."""
@@ -225,12 +271,16 @@ class Vehicle:
         passages = getattr(ref, "passages", None)
         if not passages:
             return
+        if self.mode != AUTO:
+            return
+        n = len(self.mission)  # items from n on are the end orbit, not the mission's
         while self._passed < len(passages) and passages[self._passed][0] <= t:
             seq = passages[self._passed][1]
-            self.reached.append(seq)
+            if seq < n:
+                self.reached.append(seq)
             self._passed += 1
-        cur = ref.current(t)
-        if cur != self.mission_current and not math.isnan(cur):
+        cur = min(ref.current(t), n - 1)
+        if cur != self.mission_current and cur >= 0:
             self.mission_current = cur
 
     def _say(self, severity: int, text: str) -> None:

@@ -140,6 +140,8 @@ TABLE: tuple[Param, ...] = (
     _p("MIS_ACC_LON", float, "m/s^2", 0.001, 2.0, 0.05,
        "largest along-path acceleration of the mission reference (speed ramps)"),
     _p("MIS_CLIMB_MAX", float, "m/s", 0.1, 10.0, 2.0, "largest climb or descent rate"),
+    _p("MIS_HOLD_RADIUS", float, "m", 100.0, 20000.0, 955.0,
+       "HOLD and the end of a mission keep station on a circle of this radius"),
     _p("MIS_JOIN_DIST", float, "m", 0.0, 10000.0, 200.0,
        "first item this close at AUTO: the reference starts on it (no approach leg)"),
     # Failsafe.
