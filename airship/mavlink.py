@@ -334,7 +334,7 @@ def global_from_local(p_n, home: Home = HOME_ORIGIN) -> tuple[int, int, int]:
     lat = min(90.0, max(-90.0, lat))
     lon = (lon + 180.0) % 360.0 - 180.0
     return (int(round(lat * 1e7)), int(round(lon * 1e7)),
-            _clip_int(round((home.alt_m - down) * 1e3), -(2**31), 2**31 - 1))
+            clip_int(round((home.alt_m - down) * 1e3), -(2**31), 2**31 - 1))
 
 
 def local_from_global(lat_e7: int, lon_e7: int, alt_mm: int, home: Home = HOME_ORIGIN
@@ -347,7 +347,7 @@ def local_from_global(lat_e7: int, lon_e7: int, alt_mm: int, home: Home = HOME_O
                      home.alt_m - alt_mm * 1e-3])
 
 
-def _clip_int(x, lo: int, hi: int) -> int:
+def clip_int(x, lo: int, hi: int) -> int:
     return int(min(hi, max(lo, x)))
 
 
@@ -437,8 +437,8 @@ def encode_sensors(time_usec: int, p_n, q, v_b, w_b, airspeed: float, alpha: flo
                                            dialect.AIRSPEED_SENSOR_USING)
     lat, lon, alt = global_from_local(v[0:3], home)
     v_n = frames.rotation_matrix(v[3:7]) @ np.array(v[7:10])
-    vx, vy, vz = (_clip_int(round(c * 100.0), -_INT16_MAX - 1, _INT16_MAX) for c in v_n)
-    tas = _clip_int(round(v[13] * 100.0), 0, _UINT16_MAX)
+    vx, vy, vz = (clip_int(round(c * 100.0), -_INT16_MAX - 1, _INT16_MAX) for c in v_n)
+    tas = clip_int(round(v[13] * 100.0), 0, _UINT16_MAX)
     state = dialect.MAVLink_hil_state_quaternion_message(
         tu, v[3:7], v[10], v[11], v[12], lat, lon, alt, vx, vy, vz, tas, tas, 0, 0, 0,
     )

@@ -48,33 +48,3 @@ class Helix:
         a = np.array([-vh * w * s, vh * w * c, 0.0])
         return p, v, a
 
-
-class Stop:
-    """Come to rest along the present course and hold the point: the HOLD mode's reference.
-
-    From ``p0`` with NED velocity ``v0`` at time ``t0`` the reference brakes at ``decel``
-    (m/s^2) along the horizontal velocity, keeping the altitude of ``p0``, and holds the point
-    where it comes to rest (station keeping) forever.
-    """
-
-    def __init__(self, t0: float, p0, v0, decel: float = 0.05):
-        if not (math.isfinite(decel) and decel > 0.0):
-            raise ValueError(f"braking deceleration must be > 0, got {decel!r}")
-        self.t0 = float(t0)
-        self.p0 = np.array(p0, dtype=float)
-        vh = np.array([v0[0], v0[1], 0.0], dtype=float)
-        speed = float(np.hypot(vh[0], vh[1]))
-        self.speed = speed
-        self.u = vh / speed if speed > 0.0 else np.zeros(3)
-        self.decel = float(decel)
-        self.t_stop = speed / decel
-        self.p_rest = self.p0 + self.u * (0.5 * speed * self.t_stop)
-
-    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        tau = t - self.t0
-        if tau >= self.t_stop:
-            return self.p_rest.copy(), np.zeros(3), np.zeros(3)
-        tau = max(tau, 0.0)
-        s = self.speed * tau - 0.5 * self.decel * tau * tau
-        return (self.p0 + self.u * s, self.u * (self.speed - self.decel * tau),
-                -self.u * self.decel)

@@ -168,7 +168,8 @@ def main(argv=None) -> int:
         gcs.close()
         if telemetry is not None:
             telemetry.close()
-    print(json.dumps({**stats, "param_sets_refused": gcs.refused}))
+    print(json.dumps({**stats, "param_sets_refused": gcs.refused,
+                      "gcs_messages_ignored": gcs.ignored}))
     return 0
 
 

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 import socket
+import struct
 import time
 
 from airship import frames
@@ -42,6 +43,7 @@ from params import table
 GCS_PORT = 14550
 GCS_LISTEN_PORT = 14555  # where the link also listens: tools can speak to it with udpout
 HEARTBEAT_PERIOD = 1.0  # s, wall clock
+PEER_TIMEOUT = 10.0  # s: a station not heard from this long gets no more streams
 FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 0  # 0.1.0, FIRMWARE_VERSION_TYPE_DEV
 
 d = mav.dialect
@@ -68,6 +70,9 @@ DEFAULT_STREAMS = {
     d.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: None,
     d.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
 }
+OFFERED = set(DEFAULT_STREAMS) | {d.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                                  d.MAVLINK_MSG_ID_HOME_POSITION}
+"""Messages the link sends on request (REQUEST_MESSAGE) and at a set interval."""
 
 
 def _param_type(p: table.Param) -> int:
@@ -78,6 +83,11 @@ def _name(raw) -> str:
     if isinstance(raw, bytes):
         raw = raw.decode("ascii", errors="replace")
     return raw.split("\x00", 1)[0].strip()
+
+
+def _for_us(msg) -> bool:
+    """Addressed to this vehicle (system 1, component 1) or broadcast."""
+    return msg.target_system in (0, 1) and getattr(msg, "target_component", 0) in (0, 1)
 
 
 def _int16(x: float) -> int:
@@ -111,8 +121,9 @@ class GcsLink:
         self.clock = clock
         self.intervals: dict[int, float | None] = dict(DEFAULT_STREAMS)
         self.next_due: dict[int, float] = {}
-        self.refused = 0
-        self.commands = 0
+        self.refused = 0   # PARAM_SETs refused
+        self.ignored = 0   # messages dropped for values nothing here can use
+        self.heard: dict[tuple, float] = {}
         self.load = 0.0  # control cycle time / period, for SYS_STATUS
         self.time_boot_ms = 0
 
@@ -143,7 +154,7 @@ class GcsLink:
         ``t_sim`` (s) stamps the streams; None keeps the last stamp (no tick since).
         """
         if t_sim is not None:
-            self.time_boot_ms = int(t_sim * 1000.0)
+            self.time_boot_ms = int(t_sim * 1000.0) & 0xFFFFFFFF
         while True:
             try:
                 data, addr = self.sock.recvfrom(65536)
@@ -151,21 +162,31 @@ class GcsLink:
                 break
             except OSError:
                 break  # ICMP port unreachable from a peer that went away
+            msgs = self.codec.decode(data)
+            if not msgs:
+                continue  # garbage: counted by the codec, and not a station
+            now = self.clock()
             if addr not in self.peers:
-                self.peers.add(addr)
                 for severity, text in self.vehicle.notes:  # what it said at boot, again
                     self._send(self.codec.statustext(severity, text), to=addr)
-            for msg in self.codec.decode(data):
+            self.peers.add(addr)
+            self.heard[addr] = now
+            for msg in msgs:
                 h = msg.get_header()
                 self.routes[(h.srcSystem, h.srcComponent)] = addr
                 try:
                     self._handle(msg, addr, (h.srcSystem, h.srcComponent))
-                except (ValueError, TypeError, OverflowError) as exc:
+                except (ValueError, TypeError, OverflowError, struct.error) as exc:
                     # A well-formed packet with values nothing here can use: say so, fly on.
-                    self.refused += 1
+                    self.ignored += 1
                     self._send(self.codec.statustext(
                         d.MAV_SEVERITY_WARNING, f"{msg.get_type()} ignored: {exc}"), to=addr)
         now = self.clock()
+        for addr, last in list(self.heard.items()):  # stations gone quiet stop getting streams
+            if now - last > PEER_TIMEOUT:
+                del self.heard[addr]
+                if addr != self.default_peer:
+                    self.peers.discard(addr)
         if self.missions is not None:
             self._route(self.missions.poll(now))
         v = self.vehicle
@@ -183,7 +204,10 @@ class GcsLink:
             due = self.next_due.get(mid, 0.0)
             if now >= due:
                 self.next_due[mid] = max(due + period, now) if due else now + period
-                msg = self._build(mid)
+                try:
+                    msg = self._build(mid)
+                except (ValueError, OverflowError, struct.error):
+                    msg = None  # a state no field can carry (a diverged plant): skip it
                 if msg is not None:
                     self._send([msg])
 
@@ -194,6 +218,9 @@ class GcsLink:
     # -- incoming ----------------------------------------------------------------------------
     def _handle(self, msg, addr, src) -> None:
         mid = msg.get_type()
+        if mid in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "FILE_TRANSFER_PROTOCOL") and \
+                not _for_us(msg):
+            return
         if mid == "PARAM_REQUEST_LIST":
             self._send([self._value(i) for i in range(len(table.TABLE))], to=addr)
         elif mid == "PARAM_REQUEST_READ":
@@ -208,10 +235,10 @@ class GcsLink:
                     f"PARAM_REQUEST_READ: no parameter {_name(msg.param_id)!r} / {index}"),
                     to=addr)
         elif mid == "PARAM_SET":
-            if msg.target_system in (0, 1):
+            if _for_us(msg):
                 self._set(_name(msg.param_id), msg.param_value)
         elif mid in ("COMMAND_LONG", "COMMAND_INT"):
-            if msg.target_system in (0, 1):
+            if _for_us(msg):
                 self._command(msg, addr)
         elif mid == "SET_MODE":
             if msg.target_system in (0, 1):
@@ -254,13 +281,16 @@ class GcsLink:
             self.statustext(d.MAV_SEVERITY_WARNING, f"PARAM_SET refused: {exc}")
         else:
             if self.on_param_change is not None:
-                self.on_param_change(self.vehicle.params)
+                try:
+                    self.on_param_change(self.vehicle.params)
+                except OSError as exc:  # in force, but not kept: say so
+                    self.statustext(d.MAV_SEVERITY_ERROR,
+                                    f"PARAM_SET {name} in force but not saved: {exc.strerror}")
         # Accepted or not, every station hears the value in force (the protocol's rule).
         self._send([self._value(index)])
 
     # -- commands ----------------------------------------------------------------------------
     def _command(self, msg, addr) -> None:
-        self.commands += 1
         cmd = msg.command
         v = self.vehicle
         result, why = d.MAV_RESULT_ACCEPTED, ""
@@ -290,8 +320,11 @@ class GcsLink:
                    d.MAV_CMD_GET_HOME_POSITION: d.MAVLINK_MSG_ID_HOME_POSITION}.get(
                        cmd, int(msg.param1) if math.isfinite(msg.param1) else -1)
             reply = self._build(mid)
-            if reply is None:
+            if mid not in OFFERED:
                 result, why = d.MAV_RESULT_DENIED, f"REQUEST_MESSAGE: message {mid} not offered"
+            elif reply is None:
+                result, why = (d.MAV_RESULT_TEMPORARILY_REJECTED,
+                               f"REQUEST_MESSAGE: no data for message {mid} yet")
             else:
                 self._ack(cmd, result, addr, msg)
                 self._send([reply], to=addr)
@@ -301,7 +334,7 @@ class GcsLink:
             result, why = self._set_interval(mid, msg.param2)
         elif cmd == d.MAV_CMD_GET_MESSAGE_INTERVAL:
             mid = int(msg.param1) if math.isfinite(msg.param1) else -1
-            if self._build(mid) is None:
+            if mid not in OFFERED:
                 result, why = d.MAV_RESULT_DENIED, f"GET_MESSAGE_INTERVAL: {mid} not offered"
             else:
                 self._ack(cmd, result, addr, msg)
@@ -317,9 +350,10 @@ class GcsLink:
                   else v.set_current(seq))  # the server tells the vehicle (on_current)
             if not ok:
                 result, why = d.MAV_RESULT_DENIED, f"DO_SET_MISSION_CURRENT: no item {seq}"
+            else:
+                self._send([self._build(d.MAVLINK_MSG_ID_MISSION_CURRENT)])
         else:
-            result = d.MAV_RESULT_UNSUPPORTED
-            why = f"command {cmd} not supported"
+            result, why = d.MAV_RESULT_UNSUPPORTED, ""  # stations probe: no text for each
         if result != d.MAV_RESULT_ACCEPTED and why:
             self._send(self.codec.statustext(d.MAV_SEVERITY_WARNING, why), to=addr)
         self._ack(cmd, result, addr, msg)
@@ -332,7 +366,7 @@ class GcsLink:
                                                   h.srcComponent)], to=addr)
 
     def _set_interval(self, mid: int, interval_us: float) -> tuple[int, str]:
-        if self._build(mid) is None:
+        if mid not in OFFERED:
             return d.MAV_RESULT_DENIED, f"SET_MESSAGE_INTERVAL: message {mid} not offered"
         if interval_us == 0:
             self.intervals[mid] = DEFAULT_STREAMS.get(mid, -1.0)
@@ -377,7 +411,13 @@ class GcsLink:
                 0, 0, 0, 0, 0, 0)
         if mid == d.MAVLINK_MSG_ID_MISSION_CURRENT:
             if self.missions is not None:
-                return self.missions.mission_current_msg()
+                if not self.missions.items:
+                    return self.missions.mission_current_msg()
+                active = v.armed and v.mode == 5  # AUTO
+                return self.missions.mission_current_msg(
+                    mission_state=(d.MISSION_STATE_ACTIVE if active
+                                   else d.MISSION_STATE_NOT_STARTED),
+                    mission_mode=1 if active else 0)
             return d.MAVLink_mission_current_message(v.mission_current, len(v.mission), 0, 0)
         if mid == d.MAVLINK_MSG_ID_HOME_POSITION:
             home = home_of(v.params)
@@ -392,7 +432,7 @@ class GcsLink:
             return None
         if m is None:
             return None  # nothing measured yet: offered, but nothing to say
-        tb = int(m.t * 1000.0)
+        tb = int(m.t * 1000.0) & 0xFFFFFFFF  # uint32 ms: wraps after 49.7 days
         roll, pitch, yaw = frames.euler_from_quat(m.q)
         v_n = frames.rotation_matrix(m.q) @ m.v_b
         if mid == d.MAVLINK_MSG_ID_ATTITUDE:
@@ -404,7 +444,7 @@ class GcsLink:
         home = home_of(v.params)
         if mid == d.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             lat, lon, alt = mav.global_from_local(m.p_n, home)
-            rel = int(round(-m.p_n[2] * 1e3))
+            rel = mav.clip_int(round(-m.p_n[2] * 1e3), -(2**31), 2**31 - 1)
             return d.MAVLink_global_position_int_message(
                 tb, lat, lon, alt, rel, _int16(v_n[0] * 100), _int16(v_n[1] * 100),
                 _int16(v_n[2] * 100), int(round(hdg * 100)) % 36000)

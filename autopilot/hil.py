@@ -114,7 +114,7 @@ class Autopilot:
         self.sock.close()
 
     # -- one scheduler step ------------------------------------------------------------------
-    def _control(self, m: Measurement, now_wall: float) -> np.ndarray:
+    def _control(self, m: Measurement) -> np.ndarray:
         """The control task at measurement ``m``: tick when due, else hold."""
         v = self.vehicle
         rate = v.params["SCHED_CTRL_HZ"]
@@ -136,8 +136,9 @@ class Autopilot:
             v.last_m = m
             cmd = v.cmd
             self.stats.holds += 1
-        if self.telemetry is not None and v.last is not None:
-            self.telemetry.publish(m.t, m, v.last, self.status(), self.stats_for_telemetry())
+        if self.telemetry is not None:  # topics without a controller tick (disarmed) wait
+            self.telemetry.publish(m.t, m, v.last if v.core is not None else None,
+                                   self.status(), self.stats_for_telemetry())
         return cmd
 
     def status(self) -> dict:
@@ -187,9 +188,22 @@ class Autopilot:
                     pass
                 continue
             m = _measurement(pkt)
-            self._reply(tu, self._control(m, now_wall))
+            if self.last_tu is not None and tu < self.last_tu:
+                self._time_went_back(m)
+            self._reply(tu, self._control(m))
             if self.gcs is not None:
                 self.gcs.poll(m.t)
+
+    def _time_went_back(self, m: Measurement) -> None:
+        """A new simulation (a restarted SITL): a new flight, which starts disarmed."""
+        v = self.vehicle
+        self.next_ctrl = -1.0
+        self.last_tu = None
+        if v.armed:
+            v.disarm()
+        v.core = None
+        v.events.append((mav.MAV_SEVERITY_WARNING,
+                         f"SITL time went back to {m.t:.2f} s: a new simulation, disarmed"))
 
     def _link_alive(self, now_wall: float) -> None:
         v = self.vehicle
@@ -205,6 +219,9 @@ class Autopilot:
         quiet = now_wall - self.last_packet_wall
         if quiet > v.params["FS_TIMEOUT"]:
             v.set_failsafe(True, f"Failsafe: no data from the SITL for {quiet:.1f} s")
+            if self.telemetry is not None and v.last_m is not None:  # status: at once
+                self.telemetry.publish(v.last_m.t, None, None, self.status(),
+                                       self.stats_for_telemetry())
 
     # -- the loop ----------------------------------------------------------------------------
     def run(self, idle_timeout: float | None = None, max_ticks: int | None = None) -> dict:
@@ -261,4 +278,4 @@ class Autopilot:
             return
         self.fresh = False
         m = self.latest
-        self._reply(mav.usec(m.t), self._control(m, now))
+        self._reply(mav.usec(m.t), self._control(m))

@@ -73,7 +73,7 @@ TOPICS: dict[str, TopicSpec] = {s.name: s for s in (
     ), "control loop timing", priority="data_low", passthrough=True),
     TopicSpec("status", 1.0, (
         F("...", "", "", 1, "every key of the status dict, as given (e.g. mode, armed, "
-                            "failsafe, mission_seq)"),
+                            "failsafe, mission_current, mission_count)"),
     ), "vehicle status; also published on the tick it changes", priority="interactive_high",
         express=True, on_change=True, passthrough=True),
 )}

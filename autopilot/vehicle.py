@@ -205,7 +205,11 @@ class Vehicle:
             home = home_of(p)
             p0 = np.array(m.p_n, dtype=float)
             first = next((it for it in self.mission[self.mission_current:] if it.is_nav), None)
-            if first is not None and np.linalg.norm(first.ned(home) - p0) < p["MIS_JOIN_DIST"]:
+            if first is None:  # cleared, or current past the last position item
+                self.mode = HOLD
+                self._say(mav.MAV_SEVERITY_WARNING, "AUTO: no position item left to fly; HOLD")
+                return self._hold_reference(m, v_n)
+            if np.linalg.norm(first.ned(home) - p0) < p["MIS_JOIN_DIST"]:
                 # Close to the first item: the reference starts on it at the mission speed and
                 # the vehicle joins it, as the paper's helix starts 64 m from the airship at
                 # V_h; an approach leg that short would force the reference through a corner

@@ -39,7 +39,7 @@ from numba import njit
 from airship import vehicle as V
 from sitl.environment import Turbulence
 from sitl.plant import Plant, derivatives, rk4_into, rk4_step
-from gcs_tools.sitl_rig import stop_process
+from gcs_tools.sitl_rig import last_json, mode_then_arm, stop_process
 from sitl.scenarios import get_scenario
 
 
@@ -168,21 +168,6 @@ SITL_KEYS = ("speedup", "steps", "wall_s", "wait_armed_s", "resends", "stale", "
 AUTOPILOT_KEYS = ("ticks", "holds", "repeats", "overruns", "cycle_us_p50", "cycle_us_p99",
                   "cycle_us_max", "jitter_us_p50", "jitter_us_p99", "jitter_us_max")
 MODE_AUTO = 5
-ACCEPTED = 0  # MAV_RESULT_ACCEPTED
-
-
-def _last_json(text: str) -> dict | None:
-    """The last line of a process log that is a JSON object (the stats it prints at exit)."""
-    for line in reversed(text.splitlines()):
-        line = line.strip()
-        if line.startswith("{"):
-            try:
-                obj = json.loads(line)
-            except ValueError:
-                continue
-            if isinstance(obj, dict):
-                return obj
-    return None
 
 
 def _tail(text: str, n: int = 6) -> list[str]:
@@ -240,10 +225,7 @@ def rig_flight(workdir, seconds: float, telemetry: bool, autopilot_args=(), sitl
             if why:
                 raise RuntimeError(f"PARAM_SET {name}={value}: {why} (in force: {got})")
         if params or subscribers or arm_from_ground:
-            for what, ack in (("set AUTO", ground.set_mode(MODE_AUTO)), ("arm", ground.arm())):
-                if ack.result != ACCEPTED:
-                    raise RuntimeError(f"{what} refused (result {ack.result}): "
-                                       f"{ground.texts[-3:]}")
+            mode_then_arm(ground, MODE_AUTO)
         t_armed = time.perf_counter()
         code = rig.wait_sitl(timeout)
         out["flight_wall_s"] = time.perf_counter() - t_armed
@@ -264,11 +246,11 @@ def rig_flight(workdir, seconds: float, telemetry: bool, autopilot_args=(), sitl
         for proc, log in subs:
             stop_process(proc)
             log.seek(0)
-            got.append((_last_json(log.read().decode(errors="replace")) or {}).get("messages"))
+            got.append((last_json(log.read().decode(errors="replace")) or {}).get("messages"))
             log.close()
         out["subscriber_messages"] = got
-    sitl = _last_json(rig.log_text("sitl"))
-    autopilot = _last_json(rig.log_text("autopilot"))
+    sitl = last_json(rig.log_text("sitl"))
+    autopilot = last_json(rig.log_text("autopilot"))
     if sitl is None or autopilot is None:
         raise RuntimeError(f"no stats line (exit codes {codes}): sitl "
                            f"{_tail(rig.log_text('sitl'))}, autopilot "
@@ -325,11 +307,9 @@ def realtime_bench(seconds: float = 20.0, subscribers: int = 5, settle_s: float 
                         "telemetry": True, "SCHED_CTRL_HZ": "100 (default)",
                         "armed": "AUTO from the ground client once the subscribers are "
                                  f"attached and {settle_s:g} s more have passed",
-                        "note": "the autopilot's jitter, overrun and cycle statistics cover "
-                                "every scheduler tick of the process, from its start (before "
-                                "arming: its own start-up, the subscribers' start-up) to "
-                                "SIGTERM after the SITL ends; the SITL's late_p99_ms and "
-                                "speedup cover the armed flight only"}}
+                        "note": "the autopilot's jitter, overrun and cycle statistics "
+                                "cover the armed flight (they restart at arming), as do the "
+                                "SITL's late_p99_ms and speedup"}}
     try:
         for name, n in (("alone", 0), (f"subscribers_{subscribers}", subscribers)):
             res = _guarded(rig_flight, os.path.join(base, name), seconds, telemetry=True,

@@ -38,6 +38,7 @@ class GroundClient:
         self.received: list = []   # everything, when :attr:`keep` is on
         self.keep = False
         self.reached: list[int] = []  # MISSION_ITEM_REACHED seqs, in arrival order
+        self._last_beat = -1e9
         self.tlog = None  # a binary file: every message as a .tlog (8-byte us time + packet)
 
     def close(self) -> None:
@@ -53,7 +54,20 @@ class GroundClient:
     def send(self, msg) -> None:
         self.sock.sendto(self.codec.encode(msg), self.vehicle)
 
+    def _beat(self) -> None:
+        """A ground station's HEARTBEAT, at most once a second: the vehicle keeps streaming
+        to stations it hears from (as MAVProxy and QGroundControl do)."""
+        now = time.monotonic()
+        if now - self._last_beat >= 1.0:
+            self._last_beat = now
+            try:
+                self.send(d.MAVLink_heartbeat_message(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID,
+                                                      0, 0, 0, 3))
+            except OSError:
+                pass
+
     def _pump(self, timeout: float) -> list:
+        self._beat()
         self.sock.settimeout(max(1e-3, timeout))
         try:
             data, _ = self.sock.recvfrom(65536)

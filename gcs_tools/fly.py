@@ -56,7 +56,7 @@ def run_fly(scenario: str, controller: str, vehicle: str = "paper-dt", duration:
     """Fly once; returns the metrics (also written to ``OUT/metrics.json``)."""
     from gcs_tools.harness import metrics
     from gcs_tools.plots import write_figures
-    from gcs_tools.sitl_rig import SitlRig, wait_ready
+    from gcs_tools.sitl_rig import SitlRig, last_json, mode_then_arm, wait_ready
     from gcs_tools.telemetry_tools import RecordedFlight
 
     outdir = Path(out)
@@ -90,10 +90,10 @@ def run_fly(scenario: str, controller: str, vehicle: str = "paper-dt", duration:
         g.wait_heartbeat(60)
         wait_ready(g, 60)
         say(f"fly: vehicle up ({vehicle}, scenario {scenario}, s = {disturbance_scale:g})")
-        recorder = subprocess.Popen(
-            [sys.executable, "-m", "gcs_tools.telemetry_tools", "record", str(record_path),
-             "--instance", str(rig.instance)], stdout=subprocess.DEVNULL,
-            stderr=open(outdir / "processes" / "record.log", "wb"))
+        with open(outdir / "processes" / "record.log", "wb") as log:
+            recorder = subprocess.Popen(
+                [sys.executable, "-m", "gcs_tools.telemetry_tools", "record", str(record_path),
+                 "--instance", str(rig.instance)], stdout=subprocess.DEVNULL, stderr=log)
 
         refused = [f"{n}: {why}" for n, v in values.items()
                    if (why := g.param_set(n, float(v))[1])]
@@ -105,9 +105,7 @@ def run_fly(scenario: str, controller: str, vehicle: str = "paper-dt", duration:
             raise RuntimeError(f"mission upload refused ({result}): {g.texts[-3:]}")
         say(f"fly: helix uploaded, {len(items)} items ({form}); {mission_path}")
         time.sleep(1.0)  # the recorder's Zenoh links come up before the flight starts
-        for what, ack in (("AUTO", g.set_mode(5)), ("arm", g.arm())):
-            if ack.result != d.MAV_RESULT_ACCEPTED:
-                raise RuntimeError(f"{what} refused: {g.texts[-2:]}")
+        mode_then_arm(g)
         say("fly: armed in AUTO")
         t_fly = time.monotonic()
         while rig.sitl.poll() is None:
@@ -129,8 +127,8 @@ def run_fly(scenario: str, controller: str, vehicle: str = "paper-dt", duration:
                 recorder.kill()
         if rig.ground is not None and getattr(rig.ground, "tlog", None):
             rig.ground.tlog.close()
-    sitl_stats = _last_json(rig.log_text("sitl"))
-    ap_stats = _last_json(rig.log_text("autopilot"))
+    sitl_stats = last_json(rig.log_text("sitl"))
+    ap_stats = last_json(rig.log_text("autopilot"))
     flight = RecordedFlight(record_path, controller=controller, scenario=scenario,
                             profile=vehicle, disturbance_scale=disturbance_scale)
     flight.wall_s = wall_fly
@@ -147,16 +145,6 @@ def run_fly(scenario: str, controller: str, vehicle: str = "paper-dt", duration:
     (outdir / "report.md").write_text(_report(m, figures, mission_path.name))
     say(f"fly: wrote {outdir / 'report.md'}")
     return m
-
-
-def _last_json(text: str) -> dict:
-    for line in reversed(text.splitlines()):
-        if line.startswith("{"):
-            try:
-                return json.loads(line)
-            except ValueError:
-                break
-    return {}
 
 
 def _fmt(v, unit="", digits=3) -> str:

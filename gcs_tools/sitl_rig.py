@@ -7,6 +7,7 @@ directory; the fixture keeps the logs of a failed test under ``out/test-logs/``.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -111,8 +112,12 @@ class SitlRig:
         self.start_autopilot()
         self.start_sitl()
         self.ground = GroundClient(port=self.listen_port)
-        self.ground.wait_heartbeat(connect_timeout)
-        wait_ready(self.ground, connect_timeout)
+        try:
+            self.ground.wait_heartbeat(connect_timeout)
+            wait_ready(self.ground, connect_timeout)
+        except Exception:
+            self.stop()
+            raise
         return self.ground
 
     def stop_process(self, proc, timeout: float = 10.0) -> int | None:
@@ -142,6 +147,31 @@ class SitlRig:
 
     def __exit__(self, *exc):
         self.stop()
+
+
+def mode_then_arm(ground: GroundClient, mode: int = 5) -> None:
+    """Switch to ``mode`` (AUTO by default), then arm; RuntimeError with the vehicle's words
+    when either is refused (arming is not tried after a refused mode)."""
+    from airship import mavlink as mav
+
+    for what, send in (("mode", lambda: ground.set_mode(mode)), ("arm", ground.arm)):
+        if send().result != mav.dialect.MAV_RESULT_ACCEPTED:
+            ground._pump(0.2)
+            raise RuntimeError(f"{what} refused: {ground.texts[-2:]}")
+
+
+def last_json(text: str) -> dict:
+    """The last JSON line of a process log (the stats both processes print at exit)."""
+    for line in reversed(text.splitlines()):
+        line = line.strip()
+        if line.startswith("{"):
+            try:
+                obj = json.loads(line)
+            except ValueError:
+                continue
+            if isinstance(obj, dict):
+                return obj
+    return {}
 
 
 def wait_ready(ground: GroundClient, timeout: float = 30.0):

@@ -22,6 +22,7 @@ from __future__ import annotations
 import os
 import socket
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -212,7 +213,8 @@ class Server:
             act = np.zeros(7)
         n = int(round(duration / plant.dt))
         period = plant.dt / speedup
-        times, states, late = [], [], []
+        times, states = [], []
+        late = deque(maxlen=100_000)  # the last 1000 s at 100 Hz
         self.sock.setblocking(False)
         t0 = time.perf_counter()
         for k in range(n + 1):

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 from gcs_tools import bench
+from gcs_tools.sitl_rig import last_json
 
 
 def test_last_json_takes_the_stats_line():
     text = '$ python -m sitl ...\nwarning: {not json\n{"a": 1}\n{"speedup": 9.5}\ntrailer\n'
-    assert bench._last_json(text) == {"speedup": 9.5}
-    assert bench._last_json("no stats here\n[1, 2]\n") is None
+    assert last_json(text) == {"speedup": 9.5}
+    assert last_json("no stats here\n[1, 2]\n") == {}
 
 
 def test_a_failed_flight_is_recorded_not_raised(monkeypatch, tmp_path):

@@ -48,11 +48,12 @@ def test_the_uploaded_helix_flies_like_the_analytic_one(tmp_path, in_process, fo
         assert 0.8 < ratio < 1.2, (m["rms_error_after_60s_m"],
                                    in_process["rms_error_after_60s_m"])
     else:
-        # The polygon's path is a circle 3.6 m inside the helix (largest fillets), and the
-        # RMS after 60 s is mostly the end of the joining transient (10 m at 60 s, gone by
-        # 150 s), which is sensitive to such differences: 1.1-2.9 m in process for 36, 72
-        # and 120 points per turn against 1.5 m on the analytic helix. Held: no worse than
-        # twice the analytic result, and the same steady tracking from 150 s on.
+        # The RMS after 60 s is mostly the end of the joining transient (10 m at 60 s, gone
+        # by 150 s), and that tail is sensitive to the first seconds of the reference, which
+        # here is a chord, not the helix's tangent: in process 1.1-2.9 m for 36, 72 and 120
+        # points per turn against 1.5 m on the analytic helix, and still 2.3 m at 36 points
+        # with the vertices pushed out so that the flown circle is the helix's to 5 mm.
+        # Held: no worse than twice the analytic result, the same steady tracking from 150 s.
         assert ratio < 2.0, (m["rms_error_after_60s_m"], in_process["rms_error_after_60s_m"])
     steady = _rms_after(flight_arrays(load_record(tmp_path / "telemetry.jsonl")), 150.0)
     # Steady tracking (6-9 cm, the guider's lag on the circle): within 3 cm of the analytic.

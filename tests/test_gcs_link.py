@@ -1,0 +1,143 @@
+"""The ground-station link in process, over real UDP on loopback: hostile and odd input."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from airship import frames
+from airship import mavlink as mav
+from airship import vehicle as V
+from autopilot.core import Measurement
+from autopilot.gcs import GcsLink
+from autopilot.vehicle import AUTO, Vehicle
+from gcs_tools.client import GroundClient
+from params import table
+
+d = mav.dialect
+
+
+@pytest.fixture
+def link():
+    v = Vehicle(V.PAPER_DT, table.load_set("do-bsmc2"))
+    saved = []
+
+    def save(params):
+        if params["VEL_K3"] == 3.0:
+            raise OSError(28, "No space left on device")
+        saved.append(dict(params))
+
+    gcs = GcsLink(v, gcs_port=9, on_param_change=save)  # port 9: nobody listens
+    g = GroundClient(port=gcs.sock.getsockname()[1])
+    stop = threading.Event()
+    errors = []
+
+    def serve():  # the autopilot's loop, polling its link
+        while not stop.is_set():
+            try:
+                gcs.poll()
+            except Exception as exc:  # noqa: BLE001 - the test fails on any
+                errors.append(exc)
+                return
+            time.sleep(0.005)
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+
+    def pump(seconds=0.3):
+        out = []
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            out += g._pump(0.05)
+        return out
+
+    yield v, gcs, g, pump, saved
+    stop.set()
+    thread.join(2)
+    g.close()
+    gcs.close()
+    assert not errors, errors  # the link never raised
+
+
+def test_a_set_that_cannot_be_saved_is_in_force_and_says_so(link):
+    v, gcs, g, pump, saved = link
+    g.send(d.MAVLink_param_set_message(1, 1, b"VEL_K3", 3.0, d.MAV_PARAM_TYPE_REAL32))
+    got = pump()
+    echo = [m for m in got if m.get_type() == "PARAM_VALUE"]
+    assert echo and echo[-1].param_value == 3.0 and v.params["VEL_K3"] == 3.0
+    assert any("in force but not saved" in t for t in g.texts), g.texts
+    g.send(d.MAVLink_param_set_message(1, 1, b"VEL_K3", 2.0, d.MAV_PARAM_TYPE_REAL32))
+    pump()
+    assert saved and saved[-1]["VEL_K3"] == 2.0
+
+
+def test_states_no_field_can_carry_do_not_stop_the_link(link):
+    v, gcs, g, pump, _ = link
+    v.last_m = Measurement(t=5e6, p_n=np.array([0.0, 0.0, -3e6]),
+                           q=np.array(frames.quat_from_euler(0.0, 0.0, 0.0)),
+                           v_b=np.array([1e4, 0.0, 0.0]), w_b=np.zeros(3), airspeed=1e4,
+                           alpha=0.0, beta=0.0)
+    got = pump(1.5)
+    assert any(m.get_type() == "HEARTBEAT" for m in got)
+    ack = g.command(d.MAV_CMD_REQUEST_MESSAGE, d.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)
+    assert ack is not None  # answered (or refused in words), not crashed
+
+
+def test_garbage_makes_no_station_and_unknown_commands_are_quietly_unsupported(link):
+    v, gcs, g, pump, _ = link
+    n_peers = len(gcs.peers)
+    junk = GroundClient(port=gcs.sock.getsockname()[1])
+    try:
+        junk.sock.sendto(b"\xfd\x09garbage" * 5, junk.vehicle)
+        pump()
+        assert junk.sock.getsockname() not in {p for p in gcs.peers}
+        assert gcs.codec.bad >= 1
+    finally:
+        junk.close()
+    g.send(d.MAVLink_command_long_message(1, 1, 31337, 0, 0, 0, 0, 0, 0, 0, 0))
+    got = pump()
+    acks = [m for m in got if m.get_type() == "COMMAND_ACK" and m.command == 31337]
+    assert acks and acks[0].result == d.MAV_RESULT_UNSUPPORTED
+    assert not [m for m in got if m.get_type() == "STATUSTEXT"]
+    assert len(gcs.peers) == n_peers + 1  # the real station only
+
+
+def test_commands_for_another_component_are_not_ours(link):
+    v, gcs, g, pump, _ = link
+    g.send(d.MAVLink_command_long_message(1, 100, d.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0,
+                                          0, 0, 0, 0))
+    got = pump()
+    assert not [m for m in got if m.get_type() == "COMMAND_ACK"]
+
+
+def test_stream_rates_can_be_set_before_any_sensor_data(link):
+    v, gcs, g, pump, _ = link
+    assert v.last_m is None
+    ack = g.command(d.MAV_CMD_SET_MESSAGE_INTERVAL, d.MAVLINK_MSG_ID_ATTITUDE, 100_000)
+    assert ack.result == d.MAV_RESULT_ACCEPTED
+    ack = g.command(d.MAV_CMD_REQUEST_MESSAGE, d.MAVLINK_MSG_ID_ATTITUDE)
+    assert ack.result == d.MAV_RESULT_TEMPORARILY_REJECTED  # offered, nothing measured yet
+
+
+def test_auto_with_nothing_left_to_fly_falls_back_to_hold(link):
+    from airship.mission import DO_CHANGE_SPEED, MissionItem, item_at
+
+    v, gcs, g, pump, _ = link
+    pump()  # the station is heard (its heartbeat) and gets what the vehicle says
+    home = mav.Home(0.0, 0.0, 0.0)
+    v.set_mission([item_at([0.0, 0.0, -20000.0], home),
+                   MissionItem(command=DO_CHANGE_SPEED, frame=2, param1=1, param2=15, param3=-1)])
+    m = Measurement(t=0.0, p_n=np.array([0.0, 0.0, -20000.0]),
+                    q=np.array(frames.quat_from_euler(0.0, 0.0, 0.0)),
+                    v_b=np.array([18.0, 0.0, 0.0]), w_b=np.zeros(3), airspeed=18.0,
+                    alpha=0.0, beta=0.0)
+    v.step(m)
+    assert v.set_mode(AUTO)[0] and v.arm()[0]
+    assert v.set_current(1)
+    v.step(m)
+    pump()
+    assert v.mode == 6 and any("no position item left to fly; HOLD" in t for t in g.texts)
+    assert np.linalg.norm(v.reference.sample(10.0)[1]) > 15.0  # circling, not at rest
