@@ -109,6 +109,7 @@ class Autopilot:
         self.latest: Measurement | None = None
         self.fresh = False
         self.stop = False
+        self._status_sent = None
 
     def close(self) -> None:
         self.sock.close()
@@ -194,6 +195,17 @@ class Autopilot:
             if self.gcs is not None:
                 self.gcs.poll(m.t)
 
+    def _publish_status(self) -> None:
+        """Telemetry's status topic when the status changed outside a control tick."""
+        v = self.vehicle
+        if self.telemetry is None:
+            return
+        status = self.status()
+        if status != self._status_sent:
+            self._status_sent = status
+            t = v.last_m.t if v.last_m is not None else 0.0
+            self.telemetry.publish(t, None, None, status, self.stats_for_telemetry())
+
     def _time_went_back(self, m: Measurement) -> None:
         """A new simulation (a restarted SITL): a new flight, which starts disarmed."""
         v = self.vehicle
@@ -219,9 +231,7 @@ class Autopilot:
         quiet = now_wall - self.last_packet_wall
         if quiet > v.params["FS_TIMEOUT"]:
             v.set_failsafe(True, f"Failsafe: no data from the SITL for {quiet:.1f} s")
-            if self.telemetry is not None and v.last_m is not None:  # status: at once
-                self.telemetry.publish(v.last_m.t, None, None, self.status(),
-                                       self.stats_for_telemetry())
+            self._publish_status()
 
     # -- the loop ----------------------------------------------------------------------------
     def run(self, idle_timeout: float | None = None, max_ticks: int | None = None) -> dict:
@@ -263,6 +273,7 @@ class Autopilot:
                         next_tick = time.monotonic() + period
             if self.gcs is not None:
                 self.gcs.poll()
+                self._publish_status()  # a mode or arming change from the ground, at once
             self._watch_link(now)
             quiet_since = self.last_packet_wall if self.last_packet_wall is not None else start
             if idle_timeout is not None and now - quiet_since > idle_timeout:

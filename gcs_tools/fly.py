@@ -56,7 +56,7 @@ def run_fly(scenario: str, controller: str, vehicle: str = "paper-dt", duration:
     """Fly once; returns the metrics (also written to ``OUT/metrics.json``)."""
     from gcs_tools.harness import metrics
     from gcs_tools.plots import write_figures
-    from gcs_tools.sitl_rig import SitlRig, last_json, mode_then_arm, wait_ready
+    from gcs_tools.sitl_rig import SitlRig, last_json, wait_ready
     from gcs_tools.telemetry_tools import RecordedFlight
 
     outdir = Path(out)
@@ -104,8 +104,13 @@ def run_fly(scenario: str, controller: str, vehicle: str = "paper-dt", duration:
         if result != d.MAV_MISSION_ACCEPTED:
             raise RuntimeError(f"mission upload refused ({result}): {g.texts[-3:]}")
         say(f"fly: helix uploaded, {len(items)} items ({form}); {mission_path}")
-        time.sleep(1.0)  # the recorder's Zenoh links come up before the flight starts
-        mode_then_arm(g)
+        ack = g.set_mode(5)
+        if ack.result != d.MAV_RESULT_ACCEPTED:
+            raise RuntimeError(f"AUTO refused: {g.texts[-2:]}")
+        _wait_recording(record_path, recorder)  # the recorder hears the mode change first
+        ack = g.arm()
+        if ack.result != d.MAV_RESULT_ACCEPTED:
+            raise RuntimeError(f"arming refused: {g.texts[-2:]}")
         say("fly: armed in AUTO")
         t_fly = time.monotonic()
         while rig.sitl.poll() is None:
@@ -145,6 +150,22 @@ def run_fly(scenario: str, controller: str, vehicle: str = "paper-dt", duration:
     (outdir / "report.md").write_text(_report(m, figures, mission_path.name))
     say(f"fly: wrote {outdir / 'report.md'}")
     return m
+
+
+def _wait_recording(path: Path, recorder: subprocess.Popen, timeout: float = 20.0) -> None:
+    """Until the recorder has written the vehicle's status (its Zenoh links are up), so that
+    the flight's first samples are not lost; RuntimeError if it never does."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if recorder.poll() is not None:
+            raise RuntimeError(f"the telemetry recorder exited ({recorder.returncode})")
+        try:
+            if b"/v1/status" in path.read_bytes():
+                return
+        except FileNotFoundError:
+            pass
+        time.sleep(0.1)
+    raise RuntimeError(f"the telemetry recorder heard nothing in {timeout:g} s")
 
 
 def _fmt(v, unit="", digits=3) -> str:
