@@ -346,8 +346,10 @@ class GcsLink:
                 return
         elif cmd == d.MAV_CMD_DO_SET_MISSION_CURRENT:
             seq = int(msg.param1) if math.isfinite(msg.param1) else -1
-            ok = (self.missions.set_current(seq) if self.missions is not None
-                  else v.set_current(seq))  # the server tells the vehicle (on_current)
+            ok = self.missions.set_current(seq) if self.missions is not None else True
+            # The vehicle flies from that item afresh, also when it is the one being flown
+            # (the server tells it only of a change).
+            ok = ok and v.set_current(seq)
             if not ok:
                 result, why = d.MAV_RESULT_DENIED, f"DO_SET_MISSION_CURRENT: no item {seq}"
             else:

@@ -141,3 +141,22 @@ def test_auto_with_nothing_left_to_fly_falls_back_to_hold(link):
     pump()
     assert v.mode == 6 and any("no position item left to fly; HOLD" in t for t in g.texts)
     assert np.linalg.norm(v.reference.sample(10.0)[1]) > 15.0  # circling, not at rest
+
+
+def test_set_current_to_the_item_being_flown_flies_it_afresh(link):
+    from airship.mission import item_at
+
+    v, gcs, g, pump, _ = link
+    home = mav.Home(0.0, 0.0, 0.0)
+    v.set_mission([item_at([0.0, 0.0, -20000.0], home), item_at([5000.0, 0.0, -20000.0], home)])
+    m = Measurement(t=0.0, p_n=np.array([0.0, 0.0, -20000.0]),
+                    q=np.array(frames.quat_from_euler(0.0, 0.0, 0.0)),
+                    v_b=np.array([18.0, 0.0, 0.0]), w_b=np.zeros(3), airspeed=18.0,
+                    alpha=0.0, beta=0.0)
+    v.step(m)
+    assert v.set_mode(AUTO)[0] and v.arm()[0]
+    v.step(m)
+    assert not v._fresh_reference
+    ack = g.command(d.MAV_CMD_DO_SET_MISSION_CURRENT, float(v.mission_current))
+    assert ack.result == d.MAV_RESULT_ACCEPTED and v._fresh_reference
+    assert g.command(d.MAV_CMD_DO_SET_MISSION_CURRENT, 7.0).result == d.MAV_RESULT_DENIED
