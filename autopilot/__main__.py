@@ -176,7 +176,6 @@ def main(argv=None) -> int:
 def warm_up(vehicle: Vehicle) -> None:
     """Load the compiled kernels and the controller's imports before the loop starts, so that
     the first tick does not pay for them (about 0.3-0.9 s otherwise)."""
-    import autopilot.mission_reference  # noqa: F401  (imported at the first AUTO tick)
     from airship.state import State
     from airship.trajectory import Helix
     from autopilot.core import AutopilotCore, Measurement

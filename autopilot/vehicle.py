@@ -36,6 +36,7 @@ from airship.mission import NAV_LOITER_TURNS, MissionItem, item_at
 from airship.trajectory import Helix
 from airship.vehicle import VehicleProfile
 from autopilot.core import AutopilotCore, Measurement
+from autopilot.mission_reference import MissionReference
 from params import table
 
 MODES = {0: "LAND", 1: "MANUAL", 2: "VELOCITY", 3: "LOITER", 4: "RTL", 5: "AUTO", 6: "HOLD"}
@@ -200,11 +201,10 @@ class Vehicle:
         if self.mode == AUTO and self.reference_kind == "helix":
             return Helix()
         if self.mode == AUTO:
-            from autopilot.mission_reference import MissionReference
-
             home = home_of(p)
             p0 = np.array(m.p_n, dtype=float)
-            first = next((it for it in self.mission[self.mission_current:] if it.is_nav), None)
+            nav = [it for it in self.mission[self.mission_current:] if it.is_nav]
+            first = nav[0] if nav else None
             if first is None:  # cleared, or current past the last position item
                 self.mode = HOLD
                 self._say(mav.MAV_SEVERITY_WARNING, "AUTO: no position item left to fly; HOLD")
@@ -217,11 +217,8 @@ class Vehicle:
                 p0 = first.ned(home)
                 v_n = np.array([p["MIS_SPEED"], 0.0, 0.0])  # only its magnitude is used
             try:
-                return MissionReference(self.mission + self._end_orbit(home, p0),
-                                        home, m.t, p0, v_n, speed=p["MIS_SPEED"],
-                                        accel_lat=p["MIS_ACC_LAT"], accel_lon=p["MIS_ACC_LON"],
-                                        climb_max=p["MIS_CLIMB_MAX"],
-                                        start_seq=self.mission_current)
+                return self._reference(self.mission + self._end_orbit(home, nav, p0), m.t, p0,
+                                       v_n, start_seq=self.mission_current)
             except ValueError as exc:
                 self.mode = HOLD
                 self._say(mav.MAV_SEVERITY_ERROR, f"AUTO: mission cannot be flown ({exc}); HOLD")
@@ -241,12 +238,9 @@ class Vehicle:
         return item_at(centre, home, command=NAV_LOITER_TURNS, param1=self.ORBIT_TURNS,
                        param3=r)
 
-    def _end_orbit(self, home: mav.Home, p0) -> list[MissionItem]:
-        """Where the mission ends: its last loiter's circle again, or a circle through the
-        last waypoint along the course that arrives there."""
-        nav = [it for it in self.mission[self.mission_current:] if it.is_nav]
-        if not nav:
-            return []
+    def _end_orbit(self, home: mav.Home, nav: list[MissionItem], p0) -> list[MissionItem]:
+        """Where the mission's position items ``nav`` end: the last loiter's circle again, or
+        a circle through the last waypoint along the course that arrives there."""
         last = nav[-1]
         if last.command == NAV_LOITER_TURNS:
             return [replace(last, param1=self.ORBIT_TURNS)]
@@ -258,16 +252,17 @@ class Vehicle:
 
     def _hold_reference(self, m: Measurement, v_n):
         """HOLD: circle through the present position along the present course."""
-        from autopilot.mission_reference import MissionReference
-
-        p = self.params
-        home = home_of(p)
         course = math.atan2(v_n[1], v_n[0]) if math.hypot(v_n[0], v_n[1]) > 0.5 else \
             frames.euler_from_quat(m.q)[2]
-        orbit = self._orbit(home, m.p_n, course, float(m.p_n[2]))
-        return MissionReference([orbit], home, m.t, m.p_n, v_n, speed=p["MIS_SPEED"],
+        orbit = self._orbit(home_of(self.params), m.p_n, course, float(m.p_n[2]))
+        return self._reference([orbit], m.t, m.p_n, v_n)
+
+    def _reference(self, items, t0: float, p0, v0, start_seq: int = 0) -> MissionReference:
+        """The reference through ``items`` with the MIS_* speed and acceleration bounds."""
+        p = self.params
+        return MissionReference(items, home_of(p), t0, p0, v0, speed=p["MIS_SPEED"],
                                 accel_lat=p["MIS_ACC_LAT"], accel_lon=p["MIS_ACC_LON"],
-                                climb_max=p["MIS_CLIMB_MAX"])
+                                climb_max=p["MIS_CLIMB_MAX"], start_seq=start_seq)
 
     def _progress(self, t: float) -> None:
         """Mission items the reference has reached by ``t``, in order."""

@@ -28,6 +28,7 @@ from airship.authority import (HELIX_CLIMB, HELIX_RADIUS, HELIX_SPEED, axis_auth
 from airship.constants import DEG
 from airship.trim import TrimRequest, flight_state, trim
 from gcs_tools.fly import run_fly
+from params import table
 from sitl.environment import PAPER_DISTURBANCE
 from sitl.plant import Plant
 from sitl.scenarios import get_scenario
@@ -105,7 +106,7 @@ def _mavlink_section(m: dict, closed: dict | None) -> list[str]:
         "## The helix over MAVLink: DO-BSMC2 through Scenario III", "",
         f"`airship fly --scenario III --controller do-bsmc2 --disturbance-scale "
         f"{m['disturbance_scale']:g}`: the SITL and the autopilot as two processes in "
-        f"lockstep; {len(table_names())} parameters set with PARAM_SET, the helix uploaded "
+        f"lockstep; {len(table.TABLE)} parameters set with PARAM_SET, the helix uploaded "
         f"as a `{m['mission_form']}` mission ({m['mission_items']} items), AUTO, armed; "
         "telemetry recorded over Zenoh (`flight/telemetry.jsonl`), MAVLink kept as "
         "`flight/flight.tlog`. Profile "
@@ -134,12 +135,6 @@ def _mavlink_section(m: dict, closed: dict | None) -> list[str]:
             "the same helix."]
     lines += [""] + [f"![{n}](flight/figures/{n})" for n in m.get("figures", [])] + [""]
     return lines
-
-
-def table_names() -> list[str]:
-    from params import table
-
-    return [p.name for p in table.TABLE]
 
 
 def _md_report(trims, auth, flight, wall, closed=None, mavlink=None) -> str:

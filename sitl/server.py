@@ -36,6 +36,14 @@ HOLD_RESEND = 0.05  # s between sensor datagrams while the plant waits for armin
 SPIN_S = float(os.environ.get("AIRSHIP_SPIN_S", "0.002"))  # s polled before sleeping
 
 
+def _sleep_until(target: float) -> float:
+    """Sleep (in slices of at most 2 ms) until ``perf_counter()`` reaches ``target``; the
+    time at waking."""
+    while (now := time.perf_counter()) < target:
+        time.sleep(min(target - now, 0.002))
+    return now
+
+
 def _spin_recv(sock, seconds: float) -> bytes | None:
     """A datagram if one arrives within ``seconds`` of busy polling, else None."""
     if seconds <= 0.0:
@@ -136,14 +144,14 @@ class Server:
 
     def lockstep(self, duration: float, resend_after: float = 0.5, give_up_after: float = 30.0,
                  record_every: int = 10, wait_armed: bool = True,
-                 speedup: float | None = None, exchange_every: int = 1):
+                 speedup: float | None = None):
         """Fly ``duration`` s; returns ``(times, states)`` every ``record_every`` steps.
 
         ``speedup`` caps the pace at that many times real time (None: as fast as the
         autopilot answers); the trajectory is the same either way. The next exchange
         comes after the control period the autopilot announces in channel 15 of its answer
-        (the command held meanwhile; the answers in between would only repeat it), or after
-        ``exchange_every`` steps when it announces none.
+        (the command held meanwhile; the answers in between would only repeat it), or at the
+        next step when it announces none.
         """
         plant, stats = self.plant, self.stats
         n = int(round(duration / plant.dt))
@@ -159,15 +167,13 @@ class Server:
             if k == n or self.stop:
                 break
             if speedup is not None:
-                target = t0 + k * plant.dt / speedup
-                while (now := time.perf_counter()) < target:
-                    time.sleep(min(target - now, 0.002))
+                _sleep_until(t0 + k * plant.dt / speedup)
             if hold == 0:
                 if held_from_arming:
                     held_from_arming = False
                 else:
                     act = self._exchange(resend_after, give_up_after)
-                hold = self._hold_steps(exchange_every)
+                hold = self._hold_steps()
             hold -= 1
             plant.step(act)
             stats.steps += 1
@@ -177,12 +183,12 @@ class Server:
         stats.link = self.codec.stats()
         return np.array(times), np.array(states)
 
-    def _hold_steps(self, every: int) -> int:
+    def _hold_steps(self) -> int:
         """Plant steps until the next exchange: the autopilot's announced control period in
-        steps (channel 15), or ``every`` when it announces none or a fraction of a step."""
+        steps (channel 15), or 1 when it announces none or a fraction of a step."""
         steps = self.period / self.plant.dt
         k = int(round(steps))
-        return k if k >= 1 and abs(steps - k) < 1e-6 else every
+        return k if k >= 1 and abs(steps - k) < 1e-6 else 1
 
     def _exchange(self, resend_after, give_up_after) -> np.ndarray:
         """Send the sensors for the present time; wait for the actuator packet answering it."""
@@ -224,9 +230,7 @@ class Server:
             if k == n or self.stop:
                 break
             target = t0 + k * period
-            while (now := time.perf_counter()) < target:
-                time.sleep(min(target - now, 0.002))
-            late.append(now - target)
+            late.append(_sleep_until(target) - target)
             self.sock.sendto(self._datagram()[1], self.peer)
             while True:
                 try:

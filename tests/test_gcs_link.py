@@ -20,6 +20,14 @@ from params import table
 d = mav.dialect
 
 
+def cruising(t: float = 0.0, down: float = -20000.0, speed: float = 18.0) -> Measurement:
+    """Level flight heading north at ``speed`` (m/s), ``down`` m (NED) above home."""
+    return Measurement(t=t, p_n=np.array([0.0, 0.0, down]),
+                       q=np.array(frames.quat_from_euler(0.0, 0.0, 0.0)),
+                       v_b=np.array([speed, 0.0, 0.0]), w_b=np.zeros(3), airspeed=speed,
+                       alpha=0.0, beta=0.0)
+
+
 @pytest.fixture
 def link():
     v = Vehicle(V.PAPER_DT, table.load_set("do-bsmc2"))
@@ -76,10 +84,7 @@ def test_a_set_that_cannot_be_saved_is_in_force_and_says_so(link):
 
 def test_states_no_field_can_carry_do_not_stop_the_link(link):
     v, gcs, g, pump, _ = link
-    v.last_m = Measurement(t=5e6, p_n=np.array([0.0, 0.0, -3e6]),
-                           q=np.array(frames.quat_from_euler(0.0, 0.0, 0.0)),
-                           v_b=np.array([1e4, 0.0, 0.0]), w_b=np.zeros(3), airspeed=1e4,
-                           alpha=0.0, beta=0.0)
+    v.last_m = cruising(t=5e6, down=-3e6, speed=1e4)
     got = pump(1.5)
     assert any(m.get_type() == "HEARTBEAT" for m in got)
     ack = g.command(d.MAV_CMD_REQUEST_MESSAGE, d.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)
@@ -130,10 +135,7 @@ def test_auto_with_nothing_left_to_fly_falls_back_to_hold(link):
     home = mav.Home(0.0, 0.0, 0.0)
     v.set_mission([item_at([0.0, 0.0, -20000.0], home),
                    MissionItem(command=DO_CHANGE_SPEED, frame=2, param1=1, param2=15, param3=-1)])
-    m = Measurement(t=0.0, p_n=np.array([0.0, 0.0, -20000.0]),
-                    q=np.array(frames.quat_from_euler(0.0, 0.0, 0.0)),
-                    v_b=np.array([18.0, 0.0, 0.0]), w_b=np.zeros(3), airspeed=18.0,
-                    alpha=0.0, beta=0.0)
+    m = cruising()
     v.step(m)
     assert v.set_mode(AUTO)[0] and v.arm()[0]
     assert v.set_current(1)
@@ -149,10 +151,7 @@ def test_set_current_to_the_item_being_flown_flies_it_afresh(link):
     v, gcs, g, pump, _ = link
     home = mav.Home(0.0, 0.0, 0.0)
     v.set_mission([item_at([0.0, 0.0, -20000.0], home), item_at([5000.0, 0.0, -20000.0], home)])
-    m = Measurement(t=0.0, p_n=np.array([0.0, 0.0, -20000.0]),
-                    q=np.array(frames.quat_from_euler(0.0, 0.0, 0.0)),
-                    v_b=np.array([18.0, 0.0, 0.0]), w_b=np.zeros(3), airspeed=18.0,
-                    alpha=0.0, beta=0.0)
+    m = cruising()
     v.step(m)
     assert v.set_mode(AUTO)[0] and v.arm()[0]
     v.step(m)
