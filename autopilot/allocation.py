@@ -30,28 +30,37 @@ free ones are clipped by at most an ulp of rounding. Both accept rank-deficient 
 columns (W_u > 0 makes every subproblem well posed); only bad input raises ``ValueError``
 (shapes, NaN/inf, lo > hi, non-positive W_u, negative W_v, gamma <= 0).
 
-Numerics of WLS: the free subproblem is solved by the normal equations, one tiny LAPACK solve
-per iteration, while the proxy max_i H_ii / W_u_i^2 of the condition number stays below 1e14
-(weights normalised by actuator ranges and typical demands, spec section 9, give about 1e8);
-beyond it (raw units with a large gamma) by a column-scaled least-squares solve of the stacked
-matrix. Multipliers are compared with their own rounding noise, and an input that bounces
-straight back to the bound it was released from is not released again until a real step is
-taken, so rounding cannot make the method cycle.
+Numerics of WLS: the free subproblem is solved by the normal equations, one tiny LU solve
+(partial pivoting, as LAPACK's dgesv) per iteration, while the proxy max_i H_ii / W_u_i^2 of the
+condition number stays below 1e14 (weights normalised by actuator ranges and typical demands,
+spec section 9, give about 1e8); beyond it (raw units with a large gamma) by a column-scaled
+least-squares solve of the stacked matrix (Householder QR). Multipliers are compared with their
+own rounding noise, and an input that bounces straight back to the bound it was released from
+is not released again until a real step is taken, so rounding cannot make the method cycle.
 
-Timing (median of 2000 calls, best of 3 runs; AMD EPYC 2 cores, python 3.11, numpy 2.4; run to
-run spread on this VM about +-30 %). Profile paper-dt at 20 m/s, k = 5, n = 7, normalised
-weights, a 100 Hz demand sequence with rate-limited boxes, unsaturated / 1.4 inputs saturated
-on average; every call includes the input checks:
+The WLS solve (value checks, start, iterations, clip and working set) is one kernel compiled
+with numba, as the plant is; SLS shares its compiled start, step and finish around its NumPy
+SVD core. Shapes are checked in Python, values in the kernel; on a bad value the Python checks
+run again to name it. The machine code is cached in ``__pycache__``: the first solve on a
+machine compiles for about 6 s of CPU, later processes load it in about 0.3 s.
 
-    WLS warm (ActiveSetAllocator, 1.01 iterations)      37 us / 39 us
-    WLS cold (solve_wls, 1.02 / 2.4 iterations)         47 us / 84 us
-    SLS warm (ActiveSetAllocator(mode="sls"))           77 us / 90 us
-    SLS cold (solve_sls)                                86 us / 194 us
-    WLS warm with unit (raw-unit) weights, LS path      about 75 us
+Timing (median of 2000 calls, best of 3 runs; AMD EPYC 2 cores, python 3.11, numpy 2.4,
+numba 0.68; run to run spread on this VM about +-30 %). Profile paper-dt at 20 m/s, k = 5,
+n = 7, normalised weights, a 100 Hz demand sequence with rate-limited boxes, unsaturated / 1.4
+inputs saturated on average; every call includes the input checks:
 
-Each further WLS iteration costs about 20 us. Cold solves start from the middle of the box
-with an empty working set (Haerkegaard's choice): from clip(u_p) they took 9-11 iterations on
-this sequence, because the rate limits put u_p outside most surface boxes.
+    WLS warm (ActiveSetAllocator, 1.01 iterations)      9 us / 9 us
+    WLS cold (solve_wls, 1.02 / 2.4 iterations)         10 us / 10.5 us
+    SLS warm (ActiveSetAllocator(mode="sls"))           64 us / 83 us
+    SLS cold (solve_sls)                                65 us / 155 us
+    WLS warm with unit (raw-unit) weights, LS path      about 10.5 us
+
+Of a warm WLS solve about 1.5 us is compiled work; entering the kernel costs about 1.8 us, and
+the shape checks, ``B u - v`` and the result object the rest. Each further WLS iteration costs
+about 0.5 us. Inside the autopilot's control cycle (DO-BSMC2, Scenario III, n = 7) a solve takes
+about 12 us (median). Cold solves start from the middle of the box with an empty working set
+(Haerkegaard's choice): from clip(u_p) they took 9-11 iterations on this sequence, because the
+rate limits put u_p outside most surface boxes.
 
 Thrust recovery (:func:`virtual_to_thrust`, :func:`thrust_to_virtual`) maps the virtual inputs
 T_x, T_z (and T_d with differential thrust) to port and starboard thrusts and the common tilt mu.
@@ -63,6 +72,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 __all__ = [
     "AllocationResult",
@@ -153,56 +163,55 @@ def _vector(name: str, x, size: int, what: str, shape_b=None) -> np.ndarray:
     if a.shape != (size,):
         of_b = "" if shape_b is None else f" of B {shape_b}"
         raise ValueError(f"{name} has shape {a.shape}, expected ({size},) ({what}{of_b})")
-    return a
+    # The compiled kernels take contiguous writable arrays (one machine-code version).
+    return a if a.flags.carray else np.array(a)
 
 
-def _prepare(B, v, lo, hi, u_p, W_u, W_v, check_weights=True):
-    """Arrays as float64 with checked shapes and values (the only source of exceptions).
-
-    Returns the arrays and whether some input is pinned (lo == hi)."""
+def _arrays(B, v, lo, hi, u_p, W_u, W_v):
+    """Arrays as float64 with checked shapes, defaults filled in (u_p = 0, W_u = W_v = 1)."""
     B = np.asarray(B, dtype=np.float64)
     if B.ndim != 2 or B.shape[0] < 1 or B.shape[1] < 1:
         raise ValueError(f"B must be a non-empty 2-D array (k, n), got shape {B.shape}")
+    if not B.flags.carray:
+        B = np.array(B)
     k, n = B.shape
     sb = B.shape
     v = _vector("v", v, k, "rows", sb)
     lo = _vector("lo", lo, n, "columns", sb)
     hi = _vector("hi", hi, n, "columns", sb)
-    parts = [B.ravel(), v, lo, hi]
-    if u_p is None:
-        u_p = np.zeros(n)
-    else:
-        u_p = _vector("u_p", u_p, n, "columns", sb)
-        parts.append(u_p)
-    if W_u is None:
-        W_u = np.ones(n)
-    else:
-        W_u = _vector("W_u", W_u, n, "columns", sb)
-        if check_weights:
-            parts.append(W_u)
-    if W_v is None:
-        W_v = np.ones(k)
-    else:
-        W_v = _vector("W_v", W_v, k, "rows", sb)
-        if check_weights:
-            parts.append(W_v)
-    # One isfinite over everything on the fast path; name the culprit only on failure.
-    # (Python reductions of .tolist(): numpy's reductions cost ~1 us each on tiny arrays.)
-    if not all(np.isfinite(np.concatenate(parts)).tolist()):
-        for name, a in (("B", B), ("v", v), ("lo", lo), ("hi", hi), ("u_p", u_p),
-                        ("W_u", W_u), ("W_v", W_v)):
-            bad = np.flatnonzero(~np.isfinite(a.ravel()))
-            if bad.size:
-                raise ValueError(f"{name} contains NaN or inf at flat indices {bad.tolist()}")
-    span = min((hi - lo).tolist())         # exactly 0 only where lo == hi
-    if span < 0.0:
-        bad = np.flatnonzero(lo > hi)
+    u_p = np.zeros(n) if u_p is None else _vector("u_p", u_p, n, "columns", sb)
+    W_u = np.ones(n) if W_u is None else _vector("W_u", W_u, n, "columns", sb)
+    W_v = np.ones(k) if W_v is None else _vector("W_v", W_v, k, "rows", sb)
+    return B, v, lo, hi, u_p, W_u, W_v
+
+
+def _raise_bad_values(B, v, lo, hi, u_p, W_u, W_v, check_weights):
+    """Raise the ValueError naming the first bad value (NaN or inf, lo > hi, bad weights);
+    the order of the checks is that of the messages. Weights are checked only with
+    ``check_weights``."""
+    named = [("B", B), ("v", v), ("lo", lo), ("hi", hi), ("u_p", u_p)]
+    if check_weights:
+        named += [("W_u", W_u), ("W_v", W_v)]
+    for name, a in named:
+        bad = np.flatnonzero(~np.isfinite(a.ravel()))
+        if bad.size:
+            raise ValueError(f"{name} contains NaN or inf at flat indices {bad.tolist()}")
+    bad = np.flatnonzero(lo > hi)
+    if bad.size:
         raise ValueError(
             f"lo > hi at indices {bad.tolist()} (lo={lo[bad].tolist()}, hi={hi[bad].tolist()})"
         )
     if check_weights:
         _check_weights(W_u, W_v)
-    return B, v, lo, hi, u_p, W_u, W_v, span == 0.0
+
+
+def _prepare(B, v, lo, hi, u_p, W_u, W_v, check_weights=True):
+    """Arrays as float64 with checked shapes and values (the only source of exceptions)."""
+    arrays = _arrays(B, v, lo, hi, u_p, W_u, W_v)
+    # One compiled scan on the fast path; name the culprit only on failure.
+    if _bad_values(*arrays, check_weights):
+        _raise_bad_values(*arrays, check_weights)
+    return arrays
 
 
 def _check_weights(W_u, W_v):
@@ -226,68 +235,137 @@ def _check_start(u0, active0, n):
     return u0, active0
 
 
-def _start(lo, hi, u0, ws0, any_pinned):
-    """Feasible start and a consistent working set (-1/0/+1 as floats): a warm start is
-    clipped into the new bounds, and an input clipped there is held on that bound."""
-    ws = np.zeros(lo.shape[0]) if ws0 is None else ws0.copy()
-    ws[u0 < lo] = -1.0
-    ws[u0 > hi] = 1.0
-    pinned = None
-    if any_pinned:
-        pinned = lo == hi
-        ws[pinned] = -1.0
-    # Free inputs are inside the bounds here (the others were just made held).
-    u = np.where(ws < 0.0, lo, np.where(ws > 0.0, hi, u0))
-    return u, ws, pinned
-
-
-def _finish(B, v, lo, hi, u, ws, grad, pinned, iterations, converged) -> AllocationResult:
-    # The cores keep held inputs on their bound bit for bit and free ones inside after every
-    # step; this last clip only guards that invariant.
-    u = np.minimum(np.maximum(u, lo), hi)
-    active = ws.astype(np.int8)
-    if pinned is not None:
-        # A pinned input (lo == hi) reports the bound its gradient pushes against.
-        active[pinned] = np.where(grad[pinned] < 0.0, 1, -1)
-    res = B @ u - v
-    u.flags.writeable = False
-    active.flags.writeable = False
-    res.flags.writeable = False
+def _result(B, v, u, active, iterations, converged) -> AllocationResult:
+    """The immutable result, with the residual ``B u - v`` as NumPy computes it."""
+    res = B @ u
+    res -= v
+    u.setflags(write=False)
+    active.setflags(write=False)
+    res.setflags(write=False)
     return AllocationResult(u=u, active=active, residual=res, iterations=iterations,
                             converged=converged)
 
 
-def _moved(step, lo_f, hi_f) -> bool:
-    """Whether a step is more than a bounce (relative to the box widths of the free inputs)."""
-    return bool((np.abs(step) > _ZERO_STEP * (hi_f - lo_f)).any())
+# ---------------------------------------------------------------------------------------------
+# Compiled active-set machinery: scalar loops over at most k + n rows and n columns, shared by
+# WLS (all of it) and SLS (start, step and finish).
 
 
-def _step(u, ws, free, idx, p, lo, hi):
-    """Move the free inputs ``idx`` along ``p`` as far as the bounds allow.
+@njit(cache=True)
+def _bad_values(B, v, lo, hi, u_p, W_u, W_v, check_weights):
+    """Whether :func:`_raise_bad_values` raises: NaN or inf, lo > hi, or (with
+    ``check_weights``) W_u <= 0 or W_v < 0."""
+    k, n = B.shape
+    for i in range(k):
+        if not math.isfinite(v[i]):
+            return True
+        for j in range(n):
+            if not math.isfinite(B[i, j]):
+                return True
+    for j in range(n):
+        if not (math.isfinite(lo[j]) and math.isfinite(hi[j]) and math.isfinite(u_p[j])):
+            return True
+        if lo[j] > hi[j]:
+            return True
+    if check_weights:
+        for j in range(n):
+            if not (W_u[j] > 0.0 and math.isfinite(W_u[j])):
+                return True
+        for i in range(k):
+            if not (W_v[i] >= 0.0 and math.isfinite(W_v[i])):
+                return True
+    return False
+
+
+@njit(cache=True)
+def _start(lo, hi, u, ws):
+    """Feasible start and a consistent working set (-1/0/+1 as floats), in place in u and ws:
+    a warm start is clipped into the new bounds, and an input clipped there is held on that
+    bound; a pinned input (lo == hi) is held at lo. Returns whether some input is pinned."""
+    any_pinned = False
+    for j in range(lo.shape[0]):
+        if u[j] < lo[j]:
+            ws[j] = -1.0
+        if u[j] > hi[j]:
+            ws[j] = 1.0
+        if lo[j] == hi[j]:
+            ws[j] = -1.0
+            any_pinned = True
+        # Free inputs are inside the bounds here (the others were just made held).
+        if ws[j] < 0.0:
+            u[j] = lo[j]
+        elif ws[j] > 0.0:
+            u[j] = hi[j]
+    return any_pinned
+
+
+@njit(cache=True)
+def _finish(lo, hi, u, ws, grad):
+    """Result arrays: u clipped into the box and the working set as int8."""
+    n = lo.shape[0]
+    x = np.empty(n)
+    active = np.empty(n, dtype=np.int8)
+    for j in range(n):
+        # The cores keep held inputs on their bound bit for bit and free ones inside after
+        # every step; this last clip only guards that invariant.
+        x[j] = min(max(u[j], lo[j]), hi[j])
+        if lo[j] == hi[j]:
+            # A pinned input (lo == hi) reports the bound its gradient pushes against.
+            active[j] = 1 if grad[j] < 0.0 else -1
+        else:
+            active[j] = int(ws[j])
+    return x, active
+
+
+@njit(cache=True)
+def _free_indices(free, idx):
+    """The free inputs into idx[:m]; returns m."""
+    m = 0
+    for j in range(free.shape[0]):
+        if free[j]:
+            idx[m] = j
+            m += 1
+    return m
+
+
+@njit(cache=True)
+def _moved(alpha, p, idx, m, lo, hi):
+    """Whether the step ``alpha p`` of the free inputs ``idx[:m]`` is more than a bounce
+    (relative to their box widths)."""
+    for t in range(m):
+        j = idx[t]
+        if abs(alpha * p[t]) > _ZERO_STEP * (hi[j] - lo[j]):
+            return True
+    return False
+
+
+@njit(cache=True)
+def _step(u, ws, free, idx, m, p, lo, hi):
+    """Move the free inputs ``idx[:m]`` along ``p`` as far as the bounds allow.
 
     Returns the blocking input (now held on its bound) and the step fraction, or (-1, 1.0)
     for a full step."""
-    full = idx.size == u.shape[0]
-    if full:
-        uf, lo_f, hi_f = u, lo, hi
-    else:
-        uf, lo_f, hi_f = u[idx], lo[idx], hi[idx]
-    trial = uf + p
-    out = (trial < lo_f) | (trial > hi_f)
-    if True not in out.tolist():
-        if full:
-            u[:] = trial
-        else:
-            u[idx] = trial
+    blocker = -1
+    best = 1.0
+    for t in range(m):
+        j = idx[t]
+        trial = u[j] + p[t]
+        if trial < lo[j] or trial > hi[j]:
+            # p[t] != 0 here; the first of the smallest fractions blocks.
+            ratio = ((lo[j] - u[j]) if p[t] < 0.0 else (hi[j] - u[j])) / p[t]
+            if blocker < 0 or ratio < best:
+                best = ratio
+                blocker = t
+    if blocker < 0:
+        for t in range(m):
+            u[idx[t]] += p[t]
         return -1, 1.0
-    j = out.nonzero()[0]
-    pj = p[j]
-    ratios = np.where(pj < 0.0, lo_f[j] - uf[j], hi_f[j] - uf[j]) / pj  # pj != 0 here
-    m = int(ratios.argmin())
-    alpha = min(max(float(ratios[m]), 0.0), 1.0)
-    u[idx] = np.minimum(np.maximum(uf + alpha * p, lo_f), hi_f)
-    i = int(idx[j[m]])
-    if pj[m] < 0.0:
+    alpha = min(max(best, 0.0), 1.0)
+    for t in range(m):
+        j = idx[t]
+        u[j] = min(max(u[j] + alpha * p[t], lo[j]), hi[j])
+    i = idx[blocker]
+    if p[blocker] < 0.0:
         ws[i] = -1.0
         u[i] = lo[i]
     else:
@@ -297,98 +375,279 @@ def _step(u, ws, free, idx, p, lo, hi):
     return i, alpha
 
 
+@njit(cache=True)
+def _lu_solve(A, b, m):
+    """Solve ``A[:m, :m] x = b[:m]`` in place (x in b) by LU with partial pivoting, as
+    LAPACK's dgesv; A is overwritten."""
+    for c in range(m):
+        piv = c
+        big = abs(A[c, c])
+        for r in range(c + 1, m):
+            if abs(A[r, c]) > big:
+                big = abs(A[r, c])
+                piv = r
+        if piv != c:
+            for q in range(c, m):
+                A[c, q], A[piv, q] = A[piv, q], A[c, q]
+            b[c], b[piv] = b[piv], b[c]
+        for r in range(c + 1, m):
+            f = A[r, c] / A[c, c]
+            if f != 0.0:
+                for q in range(c + 1, m):
+                    A[r, q] -= f * A[c, q]
+                b[r] -= f * b[c]
+    for c in range(m - 1, -1, -1):
+        s = b[c]
+        for q in range(c + 1, m):
+            s -= A[c, q] * b[q]
+        b[c] = s / A[c, c]
+
+
+@njit(cache=True)
+def _qr_lstsq(A, b, m):
+    """Least-squares solution of ``A[:, :m] x = b`` by Householder QR, in place (x in b[:m]);
+    A and b are overwritten. A must have full column rank (the stacked WLS matrix has: its
+    lower block is diagonal and positive)."""
+    rows = A.shape[0]
+    for c in range(m):
+        s = 0.0
+        for r in range(c, rows):
+            s += A[r, c] * A[r, c]
+        nrm = math.sqrt(s)
+        if nrm == 0.0:
+            continue
+        x0 = A[c, c]
+        diag = -nrm if x0 >= 0.0 else nrm
+        # Reflector I - beta w w^T with w = a - diag e_c, |w|^2 = 2 nrm (nrm + |x0|).
+        A[c, c] = x0 - diag
+        beta = 1.0 / (nrm * (nrm + abs(x0)))
+        for q in range(c + 1, m):
+            t = 0.0
+            for r in range(c, rows):
+                t += A[r, c] * A[r, q]
+            t *= beta
+            for r in range(c, rows):
+                A[r, q] -= t * A[r, c]
+        t = 0.0
+        for r in range(c, rows):
+            t += A[r, c] * b[r]
+        t *= beta
+        for r in range(c, rows):
+            b[r] -= t * A[r, c]
+        A[c, c] = diag
+    for c in range(m - 1, -1, -1):
+        s = b[c]
+        for q in range(c + 1, m):
+            s -= A[c, q] * b[q]
+        b[c] = s / A[c, c]
+
+
 # ---------------------------------------------------------------------------------------------
 # WLS
 
 
-def _wls_core(B, v, lo, hi, u_p, W_u, W_v, gamma, u, ws, pinned, max_iter):
-    n = B.shape[1]
-    sw = math.sqrt(gamma) * W_v
-    Bs = B * sw[:, None]                      # stacked A = [Bs; diag(W_u)], b = [vs; W_u u_p]
-    vs = sw * v
-    wu2 = W_u * W_u
-    H = Bs.T @ Bs
-    H.flat[:: n + 1] += wu2
-    hd = H.diagonal()                         # squared column norms of A
-    use_ls = max((hd / wu2).tolist()) > _NORMAL_EQ_LIMIT
+@njit(cache=True)
+def _wls_gradient(use_ls, H, f, Bs, vs, wu2, u, u_p, t, g):
+    """Half the cost gradient into g: ``H u - f`` (normal equations) or, from residuals,
+    ``Bs^T (Bs u - vs) + W_u^2 (u - u_p)`` (least-squares path); t is scratch of size k."""
+    k, n = Bs.shape
     if use_ls:
-        d = 1.0 / np.sqrt(hd)
-        As = np.vstack((Bs, np.diag(W_u))) * d     # unit columns
-
-        def gradient(u):
-            # Half the cost gradient A^T (A u - b), from residuals.
-            return Bs.T @ (Bs @ u - vs) + wu2 * (u - u_p)
+        for i in range(k):
+            s = 0.0
+            for j in range(n):
+                s += Bs[i, j] * u[j]
+            t[i] = s - vs[i]
+        for j in range(n):
+            s = 0.0
+            for i in range(k):
+                s += Bs[i, j] * t[i]
+            g[j] = s + wu2[j] * (u[j] - u_p[j])
     else:
-        # Normal equations; LAPACK's LU on this SPD matrix proved as accurate as Jacobi
-        # scaling plus LU, and as the least-squares path, up to the limit above.
-        f = Bs.T @ vs + wu2 * u_p
+        for j in range(n):
+            s = 0.0
+            for q in range(n):
+                s += H[j, q] * u[q]
+            g[j] = s - f[j]
 
-        def gradient(u):
-            return H @ u - f
 
-    free = ws == 0.0
-    tabu = None
+@njit(cache=True)
+def _wls_kernel(B, v, lo, hi, u_p, W_u, W_v, check_weights, gamma, u, ws, warm, max_iter):
+    """One WLS solve: value checks, start, active-set iterations, result arrays.
+
+    On entry ws holds the start working set and, when ``warm``, u the start point (else the
+    middle of the box is used); on exit they hold the final u (clipped) and working set.
+    Returns (status, u, active, iterations, converged), status 1 on a bad value (nothing
+    else done)."""
+    if _bad_values(B, v, lo, hi, u_p, W_u, W_v, check_weights):
+        return 1, np.empty(0), np.empty(0, dtype=np.int8), 0, False
+    k, n = B.shape
+    if not warm:
+        for j in range(n):
+            u[j] = 0.5 * (lo[j] + hi[j])
+    _start(lo, hi, u, ws)
+    sg = math.sqrt(gamma)
+    Bs = np.empty((k, n))                     # stacked A = [Bs; diag(W_u)], b = [vs; W_u u_p]
+    vs = np.empty(k)
+    for i in range(k):
+        sw = sg * W_v[i]
+        vs[i] = sw * v[i]
+        for j in range(n):
+            Bs[i, j] = B[i, j] * sw
+    wu2 = np.empty(n)
+    for j in range(n):
+        wu2[j] = W_u[j] * W_u[j]
+    H = np.empty((n, n))
+    for a in range(n):
+        for c in range(a, n):
+            s = 0.0
+            for i in range(k):
+                s += Bs[i, a] * Bs[i, c]
+            H[a, c] = s
+            H[c, a] = s
+        H[a, a] += wu2[a]
+    hd = np.empty(n)                          # squared column norms of A
+    proxy = 0.0
+    for j in range(n):
+        hd[j] = H[j, j]
+        proxy = max(proxy, hd[j] / wu2[j])
+    use_ls = proxy > _NORMAL_EQ_LIMIT
+    f = np.empty(n)
+    if use_ls:
+        d = np.empty(n)
+        As = np.zeros((k + n, n))             # unit columns
+        for j in range(n):
+            d[j] = 1.0 / math.sqrt(hd[j])
+            for i in range(k):
+                As[i, j] = Bs[i, j] * d[j]
+            As[k + j, j] = W_u[j] * d[j]
+        M = np.empty((k + n, n))
+        r = np.empty(k + n)
+    else:
+        # Normal equations; LU with partial pivoting on this SPD matrix proved as accurate
+        # as Jacobi scaling plus LU, and as the least-squares path, up to the limit above.
+        d = hd                                # d, As: least-squares path only
+        As = H
+        for j in range(n):
+            s = 0.0
+            for i in range(k):
+                s += Bs[i, j] * vs[i]
+            f[j] = s + wu2[j] * u_p[j]
+        M = np.empty((n, n))
+        r = np.empty(n)
+    t = np.empty(k)
+    idx = np.empty(n, dtype=np.int64)
+    p = np.empty(n)
+    wg = np.empty(n)
+    cand = np.zeros(n, dtype=np.bool_)
+    free = np.empty(n, dtype=np.bool_)
+    for j in range(n):
+        free[j] = ws[j] == 0.0
+    tabu = np.zeros(n, dtype=np.bool_)
+    has_tabu = False
     released = -1
-    grad = gradient(u)
+    grad = np.empty(n)
+    _wls_gradient(use_ls, H, f, Bs, vs, wu2, u, u_p, t, grad)
     converged = False
     it = 0
     while it < max_iter:
         it += 1
-        idx = free.nonzero()[0]
-        if idx.size:
+        m = _free_indices(free, idx)
+        if m:
             if use_ls:
-                r = np.concatenate((Bs @ u - vs, W_u * (u - u_p)))
-                p = -d[idx] * np.linalg.lstsq(As[:, idx], r, rcond=None)[0]
-            elif idx.size == n:
-                p = np.linalg.solve(H, -grad)
+                for i in range(k):
+                    s = 0.0
+                    for j in range(n):
+                        s += Bs[i, j] * u[j]
+                    r[i] = s - vs[i]
+                for j in range(n):
+                    r[k + j] = W_u[j] * (u[j] - u_p[j])
+                for c in range(m):
+                    for i in range(k + n):
+                        M[i, c] = As[i, idx[c]]
+                _qr_lstsq(M, r, m)
+                for c in range(m):
+                    p[c] = -d[idx[c]] * r[c]
             else:
-                p = np.linalg.solve(H[idx[:, None], idx], -grad[idx])
-            i, alpha = _step(u, ws, free, idx, p, lo, hi)
-            grad = gradient(u)
+                for a in range(m):
+                    r[a] = -grad[idx[a]]
+                    for c in range(m):
+                        M[a, c] = H[idx[a], idx[c]]
+                _lu_solve(M, r, m)
+                for a in range(m):
+                    p[a] = r[a]
+            i, alpha = _step(u, ws, free, idx, m, p, lo, hi)
+            _wls_gradient(use_ls, H, f, Bs, vs, wu2, u, u_p, t, grad)
             if i >= 0:
                 if i == released and alpha <= _ZERO_STEP:
-                    if tabu is None:
-                        tabu = np.zeros(n, dtype=bool)
+                    if not has_tabu:
+                        for j in range(n):
+                            tabu[j] = False
+                        has_tabu = True
                     tabu[i] = True          # rounding made it bounce straight back
-                elif tabu is not None and _moved(alpha * p, lo[idx], hi[idx]):
-                    tabu = None
+                elif has_tabu and _moved(alpha, p, idx, m, lo, hi):
+                    has_tabu = False
                 released = -1
                 continue
-            if tabu is not None and _moved(p, lo[idx], hi[idx]):
-                tabu = None
+            if has_tabu and _moved(1.0, p, idx, m, lo, hi):
+                has_tabu = False
         # Held input i has multiplier -ws_i grad_i, >= 0 at the optimum.
-        wg = ws * grad
-        cand = wg > 0.0
-        if pinned is not None:
-            cand &= ~pinned
-        if tabu is not None:
-            cand &= ~tabu
-        if True not in cand.tolist():
+        any_cand = False
+        for j in range(n):
+            wg[j] = ws[j] * grad[j]
+            cand[j] = wg[j] > 0.0 and lo[j] != hi[j] and not (has_tabu and tabu[j])
+            any_cand = any_cand or cand[j]
+        if not any_cand:
             converged = True
             break
         # Only now estimate the rounding noise of the gradient (most calls never get here).
-        au = np.abs(u)
+        any_cand = False
         if use_ls:
-            aB = np.abs(Bs)
-            noise = aB.T @ (aB @ au + np.abs(vs)) + wu2 * (au + np.abs(u_p))
-        else:
-            noise = np.abs(H) @ au + np.abs(f)
-        cand &= wg > (_NOISE_ULPS * _EPS) * noise
-        if True not in cand.tolist():
+            for i in range(k):
+                s = 0.0
+                for j in range(n):
+                    s += abs(Bs[i, j]) * abs(u[j])
+                t[i] = s + abs(vs[i])
+        for j in range(n):
+            if not cand[j]:
+                continue
+            s = 0.0
+            if use_ls:
+                for i in range(k):
+                    s += abs(Bs[i, j]) * t[i]
+                noise = s + wu2[j] * (abs(u[j]) + abs(u_p[j]))
+            else:
+                for q in range(n):
+                    s += abs(H[j, q]) * abs(u[q])
+                noise = s + abs(f[j])
+            cand[j] = wg[j] > (_NOISE_ULPS * _EPS) * noise
+            any_cand = any_cand or cand[j]
+        if not any_cand:
             converged = True
             break
         # Release the one of largest predicted cost decrease, lam^2 / H_ii.
-        released = int(np.where(cand, wg / np.sqrt(hd), -1.0).argmax())
+        released = -1
+        best = 0.0
+        for j in range(n):
+            if cand[j]:
+                score = wg[j] / math.sqrt(hd[j])
+                if released < 0 or score > best:
+                    best = score
+                    released = j
         ws[released] = 0.0
         free[released] = True
-    return u, ws, grad, it, converged
+    x, active = _finish(lo, hi, u, ws, grad)
+    for j in range(n):
+        u[j] = x[j]
+    return 0, x, active, it, converged
 
 
-def _wls(B, v, lo, hi, u_p, W_u, W_v, any_pinned, gamma, u0, ws0, max_iter):
-    u, ws, pinned = _start(lo, hi, 0.5 * (lo + hi) if u0 is None else u0, ws0, any_pinned)
-    u, ws, grad, it, ok = _wls_core(B, v, lo, hi, u_p, W_u, W_v, gamma, u, ws, pinned,
-                                    max_iter)
-    return _finish(B, v, lo, hi, u, ws, grad, pinned, it, ok), ws
+def _wls(B, v, lo, hi, u_p, W_u, W_v, check_weights, gamma, u, ws, warm, max_iter):
+    """WLS solve on checked shapes; u and ws as for :func:`_wls_kernel` (updated in place)."""
+    status, x, active, it, ok = _wls_kernel(B, v, lo, hi, u_p, W_u, W_v, check_weights, gamma,
+                                            u, ws, warm, max_iter)
+    if status:
+        _raise_bad_values(B, v, lo, hi, u_p, W_u, W_v, check_weights)
+    return _result(B, v, x, active, it, ok)
 
 
 def solve_wls(
@@ -445,13 +704,16 @@ def solve_wls(
     ValueError
         On a shape mismatch, NaN or inf anywhere, lo > hi, W_u <= 0, W_v < 0 or gamma <= 0.
     """
-    *arrays, any_pinned = _prepare(B, v, lo, hi, u_p, W_u, W_v)
+    arrays = _prepare(B, v, lo, hi, u_p, W_u, W_v)
     if not (math.isfinite(gamma) and gamma > 0.0):
         raise ValueError(f"gamma must be finite and > 0, got {gamma}")
     if max_iter < 1:
         raise ValueError(f"max_iter must be >= 1, got {max_iter}")
-    u0, ws0 = _check_start(u0, active0, arrays[0].shape[1])
-    return _wls(*arrays, any_pinned, float(gamma), u0, ws0, int(max_iter))[0]
+    n = arrays[0].shape[1]
+    u0, ws0 = _check_start(u0, active0, n)
+    u = np.empty(n) if u0 is None else u0.copy()
+    ws = np.zeros(n) if ws0 is None else ws0
+    return _wls(*arrays, False, float(gamma), u, ws, u0 is not None, int(max_iter))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -498,17 +760,17 @@ def _sls_core(B, v, lo, hi, u_p, W_u, W_v, u, ws, pinned, max_iter):
                     a = np.linalg.lstsq(M, -(s_f * z), rcond=None)[0]
                 z = z + N @ a
             p = (s_f * z - w_f) / W_u[idx]
-            i, alpha = _step(u, ws, free, idx, p, lo, hi)
+            i, alpha = _step(u, ws, free, idx, idx.size, p, lo, hi)
             if i >= 0:
                 if i == released and alpha <= _ZERO_STEP:
                     if tabu is None:
                         tabu = np.zeros(n, dtype=bool)
                     tabu[i] = True          # bounced straight back: rounding, or degenerate
-                elif tabu is not None and _moved(alpha * p, lo[idx], hi[idx]):
+                elif tabu is not None and _moved(alpha, p, idx, idx.size, lo, hi):
                     tabu = None
                 released = -1
                 continue
-            if tabu is not None and _moved(p, lo[idx], hi[idx]):
+            if tabu is not None and _moved(1.0, p, idx, idx.size, lo, hi):
                 tabu = None
         else:
             Ur, Sr, Vr, s_f = np.zeros((k, 0)), np.zeros(0), np.zeros((0, 0)), np.zeros(0)
@@ -552,10 +814,13 @@ def _sls_core(B, v, lo, hi, u_p, W_u, W_v, u, ws, pinned, max_iter):
     return u, ws, grad, it, converged
 
 
-def _sls(B, v, lo, hi, u_p, W_u, W_v, any_pinned, u0, ws0, max_iter):
-    u, ws, pinned = _start(lo, hi, 0.5 * (lo + hi) if u0 is None else u0, ws0, any_pinned)
+def _sls(B, v, lo, hi, u_p, W_u, W_v, u0, ws0, max_iter):
+    u = 0.5 * (lo + hi) if u0 is None else np.array(u0)
+    ws = np.zeros(lo.shape[0]) if ws0 is None else np.array(ws0)
+    pinned = (lo == hi) if _start(lo, hi, u, ws) else None
     u, ws, grad, it, ok = _sls_core(B, v, lo, hi, u_p, W_u, W_v, u, ws, pinned, max_iter)
-    return _finish(B, v, lo, hi, u, ws, grad, pinned, it, ok), ws
+    x, active = _finish(lo, hi, u, ws, grad)
+    return _result(B, v, x, active, it, ok), ws
 
 
 def solve_sls(
@@ -605,11 +870,11 @@ def solve_sls(
     ValueError
         As :func:`solve_wls`.
     """
-    *arrays, any_pinned = _prepare(B, v, lo, hi, u_p, W_u, W_v)
+    arrays = _prepare(B, v, lo, hi, u_p, W_u, W_v)
     if max_iter < 1:
         raise ValueError(f"max_iter must be >= 1, got {max_iter}")
     u0, ws0 = _check_start(u0, active0, arrays[0].shape[1])
-    return _sls(*arrays, any_pinned, u0, ws0, int(max_iter))[0]
+    return _sls(*arrays, u0, ws0, int(max_iter))[0]
 
 
 class ActiveSetAllocator:
@@ -622,8 +887,8 @@ class ActiveSetAllocator:
     gamma : float
         WLS weight of the virtual-control error (ignored by ``"sls"``).
     max_iter : int
-        Iteration bound per solve: it sets the worst-case time (about 20 us per WLS
-        iteration, 40-80 us per SLS iteration, for k = 5, n = 7). On running out the best
+        Iteration bound per solve: it sets the worst-case time (about 0.5 us per WLS
+        iteration, 30-50 us per SLS iteration, for k = 5, n = 7). On running out the best
         feasible point so far is returned with ``converged=False``.
     W_u, W_v : array_like, optional
         Default weights, shapes (n,) and (k,); a call may override them.
@@ -651,7 +916,8 @@ class ActiveSetAllocator:
         self._W_v = None if W_v is None else np.array(W_v, dtype=float)
         _check_weights(self._W_u, self._W_v)
         self._last: AllocationResult | None = None
-        self._u: np.ndarray | None = None     # warm start: previous u and working set
+        # Warm start: previous u and working set (WLS updates them in place).
+        self._u: np.ndarray | None = None
         self._ws: np.ndarray | None = None
 
     @property
@@ -682,16 +948,22 @@ class ActiveSetAllocator:
         check = W_u is not None or W_v is not None
         W_u = self._W_u if W_u is None else W_u
         W_v = self._W_v if W_v is None else W_v
-        *arrays, any_pinned = _prepare(B, v, lo, hi, u_p, W_u, W_v, check)
-        u0 = ws0 = None
-        if self._u is not None and self._u.shape[0] == arrays[0].shape[1]:
-            u0, ws0 = self._u, self._ws
+        arrays = _arrays(B, v, lo, hi, u_p, W_u, W_v)
+        n = arrays[0].shape[1]
+        warm = self._u is not None and self._u.shape[0] == n
         if self.mode == "wls":
-            res, ws = _wls(*arrays, any_pinned, self.gamma, u0, ws0, self.max_iter)
+            # Values are checked inside the compiled solve (before anything is changed).
+            u = self._u if warm else np.empty(n)
+            ws = self._ws if warm else np.zeros(n)
+            res = _wls(*arrays, check, self.gamma, u, ws, warm, self.max_iter)
         else:
-            res, ws = _sls(*arrays, any_pinned, u0, ws0, self.max_iter)
+            if _bad_values(*arrays, check):
+                _raise_bad_values(*arrays, check)
+            u0, ws0 = (self._u, self._ws) if warm else (None, None)
+            res, ws = _sls(*arrays, u0, ws0, self.max_iter)
+            u = res.u
         self._last = res
-        self._u = res.u
+        self._u = u
         self._ws = ws
         return res
 

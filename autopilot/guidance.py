@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from airship.constants import DEG, G0
 
@@ -50,6 +51,12 @@ class GuidanceGains:
                    v_max=p["GUID_VMAX"], psi_max=p["GUID_PSI_MAX"] * DEG,
                    beta_tau=p["GUID_BETA_TAU"], dd_tau=p["GUID_DD_TAU"])
 
+    def packed(self) -> np.ndarray:
+        """The gains as the float array the compiled guider reads (booleans as 0 or 1)."""
+        return np.array([self.sigma1, self.sigma2, self.c_psi, self.c_phi,
+                         1.0 if self.phi_ff else 0.0, 1.0 if self.pitch_ref else 0.0,
+                         self.v_max, self.psi_max, self.beta_tau, self.dd_tau], dtype=float)
+
 
 @dataclass(frozen=True)
 class GuidanceOutput:
@@ -66,68 +73,152 @@ def wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
+wrap_jit = njit(cache=True)(wrap)
+""":func:`wrap` for compiled code."""
+
+# The guider's state, one float array: the filtered sideslip, the previous heading command,
+# the filtered command rate (each with a flag: 0 before the first tick) and the command's second
+# derivative.
+_S_HAS_BETA, _S_BETA, _S_HAS_PSI, _S_PSI, _S_HAS_RATE = 0, 1, 2, 3, 4
+_S_RATE, _S_DDOT = 5, 8  # offsets of the two 3-vectors
+_S_LEN = 11
+
+
+@njit(cache=True)
+def _guidance_step(dt, p_n, v_n, beta_m, p_r, v_r, a_r, gains, s, out):
+    """One tick of the guider (the equations of the module docstring) on the state ``s``.
+
+    ``gains`` is :meth:`GuidanceGains.packed`; ``out`` (6, 3) receives the rows eta_d,
+    eta_d_dot, eta_d_ddot, v_c, a_c, e_p.
+    """
+    sigma1, sigma2, c_psi, c_phi = gains[0], gains[1], gains[2], gains[3]
+    phi_ff, pitch_ref, v_max, psi_max = gains[4], gains[5], gains[6], gains[7]
+    beta_tau, dd_tau = gains[8], gains[9]
+    e_p, v_c, a_c = out[5], out[3], out[4]
+    v_c_dot = np.empty(3)
+    for i in range(3):
+        e_p[i] = p_n[i] - p_r[i]
+        v_c[i] = v_r[i] - sigma1 * e_p[i]
+        v_c_dot[i] = a_r[i] - sigma1 * (v_n[i] - v_r[i])
+    speed = math.sqrt(v_c[0] * v_c[0] + v_c[1] * v_c[1] + v_c[2] * v_c[2])
+    if speed > v_max:
+        for i in range(3):
+            v_c[i] = v_c[i] * (v_max / speed)
+            v_c_dot[i] = v_c_dot[i] * (v_max / speed)
+    for i in range(3):
+        a_c[i] = v_c_dot[i] - sigma2 * (v_n[i] - v_c[i])
+    # Sideslip filter (first order, exact discretisation).
+    if s[_S_HAS_BETA] == 0.0 or beta_tau == 0.0:
+        s[_S_BETA] = beta_m
+        s[_S_HAS_BETA] = 1.0
+    else:
+        s[_S_BETA] += (1.0 - math.exp(-dt / beta_tau)) * (beta_m - s[_S_BETA])
+    h2 = v_c[0] ** 2 + v_c[1] ** 2
+    h = math.sqrt(h2)
+    if h > 0.5:
+        chi = math.atan2(v_c[1], v_c[0])
+        chi_dot = (v_c[0] * a_c[1] - v_c[1] * a_c[0]) / h2
+        e_perp = -math.sin(chi) * (v_n[0] - v_c[0]) + math.cos(chi) * (v_n[1] - v_c[1])
+        corr = max(-psi_max, min(psi_max, c_psi * e_perp))
+        psi = chi - s[_S_BETA] - corr
+    else:  # hovering: hold the heading
+        chi_dot, e_perp = 0.0, 0.0
+        psi = s[_S_PSI] if s[_S_HAS_PSI] != 0.0 else 0.0
+    if s[_S_HAS_PSI] != 0.0:  # unwrap against the previous command
+        psi = s[_S_PSI] + wrap_jit(psi - s[_S_PSI])
+    s[_S_PSI] = psi
+    s[_S_HAS_PSI] = 1.0
+    # Pitch on the path angle of v_c (spec section 7), or of the reference: then the
+    # height error goes to the velocity loop (w_d, vectored thrust) instead of asking the
+    # weakest attitude axis (elevators against the pendulum) to correct it.
+    if pitch_ref != 0.0:
+        pv0, pv1, vd, pa0, pa1, pa2 = v_r[0], v_r[1], v_r[2], a_r[0], a_r[1], a_r[2]
+    else:
+        pv0, pv1, vd, pa0, pa1, pa2 = v_c[0], v_c[1], v_c[2], a_c[0], a_c[1], a_c[2]
+    ph2 = pv0 ** 2 + pv1 ** 2
+    ph = math.sqrt(ph2)
+    theta = math.atan2(-vd, ph)
+    h_dot = (pv0 * pa0 + pv1 * pa1) / ph if ph > 0.5 else 0.0
+    theta_dot = (ph * -pa2 + vd * h_dot) / (ph2 + vd * vd) if ph2 + vd * vd > 0 else 0.0
+    phi = -c_phi * e_perp
+    if phi_ff != 0.0:
+        # The hull hangs below its CV like a pendulum: in a steady turn it banks to
+        # atan(V chi_dot / g); commanding wings level would spend the roll authority.
+        phi += math.atan(h * chi_dot / G0)
+    out[0, 0], out[0, 1], out[0, 2] = phi, theta, psi
+    out[1, 0], out[1, 1], out[1, 2] = 0.0, theta_dot, chi_dot
+    # The command's second derivative: filtered difference of its rate.
+    if s[_S_HAS_RATE] == 0.0:
+        for i in range(3):
+            s[_S_RATE + i] = out[1, i]
+        s[_S_HAS_RATE] = 1.0
+    else:
+        k = 1.0 - math.exp(-dt / dd_tau)
+        for i in range(3):
+            prev = s[_S_RATE + i]
+            s[_S_RATE + i] += k * (out[1, i] - s[_S_RATE + i])
+            s[_S_DDOT + i] = (s[_S_RATE + i] - prev) / dt
+    for i in range(3):
+        out[2, i] = s[_S_DDOT + i]
+
+
 class Guidance:
     """The trajectory guider; call :meth:`step` once per tick with the tick's time step."""
 
     def __init__(self, gains: GuidanceGains):
         self.g = gains
-        self.beta_f: float | None = None
-        self.psi_prev: float | None = None
-        self.rate_f: np.ndarray | None = None
-        self.ddot = np.zeros(3)
+        self._s = np.zeros(_S_LEN)
+
+    @property
+    def g(self) -> GuidanceGains:
+        """The gains; assigning new ones takes effect from the next tick, the filters carry on."""
+        return self._g
+
+    @g.setter
+    def g(self, gains: GuidanceGains) -> None:
+        self._g = gains
+        self._gv = gains.packed()
+
+    @property
+    def beta_f(self) -> float | None:
+        """The filtered sideslip (rad); None before the first tick."""
+        return float(self._s[_S_BETA]) if self._s[_S_HAS_BETA] else None
+
+    @beta_f.setter
+    def beta_f(self, value: float | None) -> None:
+        self._s[_S_HAS_BETA] = value is not None
+        self._s[_S_BETA] = 0.0 if value is None else value
+
+    @property
+    def psi_prev(self) -> float | None:
+        """The previous heading command (rad, unwrapped); None before the first tick."""
+        return float(self._s[_S_PSI]) if self._s[_S_HAS_PSI] else None
+
+    @psi_prev.setter
+    def psi_prev(self, value: float | None) -> None:
+        self._s[_S_HAS_PSI] = value is not None
+        self._s[_S_PSI] = 0.0 if value is None else value
+
+    @property
+    def rate_f(self) -> np.ndarray | None:
+        """The filtered command rate (3,) (the filter's own state); None before the first tick."""
+        return self._s[_S_RATE:_S_RATE + 3] if self._s[_S_HAS_RATE] else None
+
+    @rate_f.setter
+    def rate_f(self, value) -> None:
+        self._s[_S_HAS_RATE] = value is not None
+        self._s[_S_RATE:_S_RATE + 3] = 0.0 if value is None else value
+
+    @property
+    def ddot(self) -> np.ndarray:
+        """The command's second derivative (3,) of the last tick."""
+        return self._s[_S_DDOT:_S_DDOT + 3].copy()
+
+    @ddot.setter
+    def ddot(self, value) -> None:
+        self._s[_S_DDOT:_S_DDOT + 3] = value
 
     def step(self, dt: float, p_n, v_n, beta_m: float, p_r, v_r, a_r) -> GuidanceOutput:
-        g = self.g
-        e_p = p_n - p_r
-        e_v = v_n - v_r
-        v_c = v_r - g.sigma1 * e_p
-        v_c_dot = a_r - g.sigma1 * e_v
-        speed = float(np.linalg.norm(v_c))
-        if speed > g.v_max:
-            v_c = v_c * (g.v_max / speed)
-            v_c_dot = v_c_dot * (g.v_max / speed)
-        a_c = v_c_dot - g.sigma2 * (v_n - v_c)
-        # Sideslip filter (first order, exact discretisation).
-        if self.beta_f is None or g.beta_tau == 0.0:
-            self.beta_f = beta_m
-        else:
-            self.beta_f += (1.0 - math.exp(-dt / g.beta_tau)) * (beta_m - self.beta_f)
-        h2 = v_c[0] ** 2 + v_c[1] ** 2
-        h = math.sqrt(h2)
-        if h > 0.5:
-            chi = math.atan2(v_c[1], v_c[0])
-            chi_dot = (v_c[0] * a_c[1] - v_c[1] * a_c[0]) / h2
-            e_perp = -math.sin(chi) * (v_n[0] - v_c[0]) + math.cos(chi) * (v_n[1] - v_c[1])
-            corr = max(-g.psi_max, min(g.psi_max, g.c_psi * e_perp))
-            psi = chi - self.beta_f - corr
-        else:  # hovering: hold the heading
-            chi_dot, e_perp = 0.0, 0.0
-            psi = self.psi_prev if self.psi_prev is not None else 0.0
-        if self.psi_prev is not None:  # unwrap against the previous command
-            psi = self.psi_prev + wrap(psi - self.psi_prev)
-        self.psi_prev = psi
-        # Pitch on the path angle of v_c (spec section 7), or of the reference: then the
-        # height error goes to the velocity loop (w_d, vectored thrust) instead of asking the
-        # weakest attitude axis (elevators against the pendulum) to correct it.
-        pv, pa = (v_r, a_r) if g.pitch_ref else (v_c, a_c)
-        ph2 = pv[0] ** 2 + pv[1] ** 2
-        ph = math.sqrt(ph2)
-        vd = pv[2]
-        theta = math.atan2(-vd, ph)
-        h_dot = (pv[0] * pa[0] + pv[1] * pa[1]) / ph if ph > 0.5 else 0.0
-        theta_dot = (ph * -pa[2] + vd * h_dot) / (ph2 + vd * vd) if ph2 + vd * vd > 0 else 0.0
-        phi = -g.c_phi * e_perp
-        if g.phi_ff:
-            # The hull hangs below its CV like a pendulum: in a steady turn it banks to
-            # atan(V chi_dot / g); commanding wings level would spend the roll authority.
-            phi += math.atan(h * chi_dot / G0)
-        eta_d = np.array([phi, theta, psi])
-        rate = np.array([0.0, theta_dot, chi_dot])
-        if self.rate_f is None:
-            self.rate_f = rate.copy()
-        else:
-            k = 1.0 - math.exp(-dt / g.dd_tau)
-            prev = self.rate_f.copy()
-            self.rate_f += k * (rate - self.rate_f)
-            self.ddot = (self.rate_f - prev) / dt
-        return GuidanceOutput(eta_d, rate, self.ddot.copy(), v_c, a_c, e_p)
+        out = np.empty((6, 3))
+        _guidance_step(dt, p_n, v_n, beta_m, p_r, v_r, a_r, self._gv, self._s, out)
+        return GuidanceOutput(out[0], out[1], out[2], out[3], out[4], out[5])

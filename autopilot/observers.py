@@ -3,7 +3,47 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
+
+
+# The disturbance observer's memory of the previous tick, one float array: a flag (0 before the
+# first correction), then nu and F(x).
+_HAS_PREV, _NU0, _F0 = 0, 1, 7
+_MEM_LEN = 13
+_NO_COMMANDS = np.zeros(6)  # G U before the first record (never read)
+
+
+@njit(cache=True)
+def _ndo_correct(dt, nu, f_model, L, f_hat, g_u, has_g_u, mem, out):
+    """One correction of the NDO (the exact-over-the-step update of the class docstring).
+
+    The estimate after the tick goes to ``out``; ``mem`` takes the new nu and F.
+    """
+    if mem[_HAS_PREV] != 0.0 and has_g_u and dt > 0.0:
+        for i in range(6):
+            gain = 1.0 - math.exp(-L[i] * dt)
+            mean_f = 0.5 * (mem[_F0 + i] + f_model[i])
+            out[i] = f_hat[i] + gain * ((nu[i] - mem[_NU0 + i]) / dt - mean_f - g_u[i] - f_hat[i])
+    else:
+        for i in range(6):
+            out[i] = f_hat[i]
+    for i in range(6):
+        mem[_NU0 + i] = nu[i]
+        mem[_F0 + i] = f_model[i]
+    mem[_HAS_PREV] = 1.0
+
+
+@njit(cache=True)
+def _wind_update(dt, xi, v_air_n, l_xi, l_w, xi_hat, v_w, v_w_next):
+    """Eqs. (70)-(71), explicit Euler over dt: ``xi_hat`` in place, the new wind estimate to
+    ``v_w_next``."""
+    for i in range(3):
+        err = xi[i] - xi_hat[i]
+        xi_hat[i] = xi_hat[i] + dt * (v_air_n[i] + l_xi * err + v_w[i])
+        v_w_next[i] = v_w[i] + dt * l_w * err
 
 
 class DisturbanceObserver:
@@ -25,25 +65,32 @@ class DisturbanceObserver:
     """
 
     def __init__(self, gains):
-        self.L = np.asarray(gains, dtype=float)
+        self.L = gains
         self.f_hat = np.zeros(6)
-        self._prev: tuple | None = None
+        self._mem = np.zeros(_MEM_LEN)
         self._g_u: np.ndarray | None = None
+
+    @property
+    def L(self) -> np.ndarray:
+        """Observer gains (6,) in 1/s; assigning new ones keeps the estimate."""
+        return self._L
+
+    @L.setter
+    def L(self, gains) -> None:
+        self._L = np.asarray(gains, dtype=float)
 
     def correct(self, dt: float, nu, f_model) -> np.ndarray:
         """Take the new nu (6,) and F(x) = M_a^-1 (model forces) (6,) after dt.
 
         Returns f_hat (m/s^2, rad/s^2).
         """
-        nu = np.array(nu, dtype=float)
-        f_model = np.asarray(f_model, dtype=float)
-        if self._prev is not None and self._g_u is not None and dt > 0.0:
-            nu0, f0 = self._prev
-            gain = 1.0 - np.exp(-self.L * dt)
-            mean_f = 0.5 * (f0 + f_model)
-            self.f_hat = self.f_hat + gain * ((nu - nu0) / dt - mean_f - self._g_u - self.f_hat)
-        self._prev = (nu, f_model)
-        return self.f_hat
+        out = np.empty(6)
+        g_u = self._g_u
+        _ndo_correct(dt, np.asarray(nu, dtype=float), np.asarray(f_model, dtype=float),
+                     self._L, self.f_hat, _NO_COMMANDS if g_u is None else g_u, g_u is not None,
+                     self._mem, out)
+        self.f_hat = out
+        return out
 
     def record(self, g_u) -> None:
         """G U (6,) of the commands that will be held until the next tick."""
@@ -65,7 +112,7 @@ class WindObserver:
         """Advance with the measured position xi (NED) and air velocity R v_a; returns v_w_hat."""
         if self.xi_hat is None:
             self.xi_hat = np.array(xi, dtype=float)
-        err = xi - self.xi_hat
-        self.xi_hat = self.xi_hat + dt * (v_air_n + self.l_xi * err + self.v_w)
-        self.v_w = self.v_w + dt * self.l_w * err
-        return self.v_w
+        v_w = np.empty(3)
+        _wind_update(dt, xi, v_air_n, self.l_xi, self.l_w, self.xi_hat, self.v_w, v_w)
+        self.v_w = v_w
+        return v_w

@@ -414,6 +414,64 @@ def test_result_is_immutable():
         res.iterations = 0
 
 
+@pytest.mark.parametrize("mode", ["wls", "sls"])
+def test_array_layout_and_lists_do_not_change_the_answer(mode):
+    """Strided, Fortran-order, read-only and list inputs give the contiguous answer bit for
+    bit, and the caller's arrays (u0, active0, a previous result) are left as they were."""
+    B, umax, rate, W_u, W_v = airship_problem()
+    fn = solve_wls if mode == "wls" else solve_sls
+    v = demand(2.0, 1.5)
+    u_prev = 0.3 * umax
+    lo, hi = np.maximum(-umax, u_prev - 5 * rate * 0.01), np.minimum(umax, u_prev + 5 * rate * 0.01)
+    u_p = np.clip(np.zeros(7), lo, hi)
+    ref = fn(B, v, lo, hi, u_p, W_u, W_v)
+    wide = np.zeros((5, 14))
+    wide[:, ::2] = B
+    ro = [a.copy() for a in (v, lo, hi, u_p)]
+    for a in ro:
+        a.flags.writeable = False
+    variants = [
+        (np.asfortranarray(B), v, lo, hi, u_p),
+        (wide[:, ::2], v[::-1][::-1], lo, hi, u_p),
+        (B, *ro),
+        (B.tolist(), v.tolist(), lo.tolist(), hi.tolist(), u_p.tolist()),
+    ]
+    for args in variants:
+        res = fn(*args, W_u, W_v)
+        assert np.array_equal(res.u, ref.u)
+        assert np.array_equal(res.active, ref.active)
+        assert np.array_equal(res.residual, ref.residual)
+    # A previous (read-only) result as the preferred input.
+    again = fn(B, v, lo, hi, ref.u, W_u, W_v)
+    assert np.array_equal(again.u, fn(B, v, lo, hi, ref.u.copy(), W_u, W_v).u)
+    u0, a0 = ref.u.copy(), ref.active.copy()
+    warm = fn(B, v, lo, hi, u_p, W_u, W_v, u0=u0, active0=a0)
+    assert np.array_equal(u0, ref.u) and np.array_equal(a0, ref.active)
+    assert np.all(np.abs(warm.u - ref.u) <= 1e-9 * umax)
+
+
+@pytest.mark.parametrize("mode", ["wls", "sls"])
+def test_bad_input_leaves_the_warm_start_alone(mode):
+    """A solve that raises changes nothing: the next solve is the one without it."""
+    B, umax, rate, W_u, W_v = airship_problem()
+    alloc = ActiveSetAllocator(mode=mode, W_u=W_u, W_v=W_v)
+    twin = ActiveSetAllocator(mode=mode, W_u=W_u, W_v=W_v)
+    u_prev = np.zeros(7)
+    for step in range(30):
+        v = demand(step * 0.01, 1.5)
+        lo = np.maximum(-umax, u_prev - rate * 0.01)
+        hi = np.minimum(umax, u_prev + rate * 0.01)
+        with pytest.raises(ValueError, match="lo > hi"):
+            alloc.solve(B, v, hi + 1.0, hi)
+        with pytest.raises(ValueError, match="W_u must be finite and > 0"):
+            alloc.solve(B, v, lo, hi, None, -W_u)
+        res = alloc.solve(B, v, lo, hi)
+        ref = twin.solve(B, v, lo, hi)
+        assert np.array_equal(res.u, ref.u) and np.array_equal(res.active, ref.active)
+        assert res.iterations == ref.iterations
+        u_prev = res.u
+
+
 # ---------------------------------------------------------------------------------------------
 # Bad input
 

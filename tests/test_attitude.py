@@ -115,3 +115,59 @@ def test_bsmc2_lyapunov_function_decreases_outside_the_boundary_layer():
     assert vs[-1] < 0.05 * vs[0]
     # The adaptive estimate of eq. (51) moves toward the disturbance.
     assert np.linalg.norm(d - law.d_hat) < np.linalg.norm(d)
+
+
+def random_states(rng, n):
+    for _ in range(n):
+        yield (rng.uniform(0.001, 0.05), rng.normal(0.0, 0.4, 3), rng.normal(0.0, 0.2, 3),
+               rng.normal(0.0, 0.4, 3), rng.normal(0.0, 0.1, 3), rng.normal(0.0, 0.1, 3))
+
+
+@pytest.mark.parametrize("name", LAW_NAMES)
+@pytest.mark.parametrize("layer", [0.0, 0.05])
+@pytest.mark.parametrize("adapt", [0, 1])
+def test_compiled_law_is_its_numpy_form(name, layer, adapt):
+    # omega_dot (compiled) against eta_ddot and adapt composed in NumPy, tick after tick.
+    over = {"ATT_BLAYER": layer, "ATT_ADAPT": adapt, "ATT_GAMMA_D": 1.5, "ATT_K1": 0.7}
+    fast, ref = make(name, **over), make(name, **over)
+    rng = np.random.default_rng(7)
+    for args in random_states(rng, 200):
+        np.testing.assert_allclose(fast.omega_dot(*args), ref.omega_dot_numpy(*args),
+                                   rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(fast.last_z1, ref.last_z1, rtol=1e-14, atol=1e-15)
+        np.testing.assert_allclose(fast.last_z1_dot, ref.last_z1_dot, rtol=1e-14, atol=1e-15)
+        if hasattr(ref, "d_hat"):
+            np.testing.assert_allclose(fast.d_hat, ref.d_hat, rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("name", LAW_NAMES)
+def test_gains_set_in_place_take_effect_at_the_next_call(name):
+    # As AutopilotCore.set_params does: a new parameter dict, k1 and layer set on the law.
+    law = make(name)
+    rng = np.random.default_rng(3)
+    states = list(random_states(rng, 20))
+    for args in states[:10]:
+        law.omega_dot(*args)
+    new = table.validated({"ATT_K1": 1.1, "ATT_BLAYER": 0.0, "ATT_K2": 3.0, "SMC_LAMBDA": 0.9,
+                           "SMC_K": 2.0, "ATT_ZETA": 0.3, "ATT_LAMBDA1": 0.8, "ATT_H1": 2.0,
+                           "ATT_H2": 0.4, "ATT_ZETA0": 0.1, "ATT_GAMMA_D": 0.7})
+    law.p = new
+    law.k1, law.layer = new["ATT_K1"], new["ATT_BLAYER"]
+    twin = LAWS[name](new)
+    if hasattr(law, "d_hat"):
+        twin.d_hat = law.d_hat.copy()  # the estimate carries on
+    for args in states[10:]:
+        np.testing.assert_allclose(law.omega_dot(*args), twin.omega_dot(*args), rtol=1e-15)
+
+
+def test_each_tick_gives_new_arrays():
+    # Logs keep the arrays of each tick: a later tick must not change them.
+    law = make("bsmc2", ATT_GAMMA_D=1.0)
+    rng = np.random.default_rng(5)
+    states = list(random_states(rng, 2))
+    out, d_hat = law.omega_dot(*states[0]), law.d_hat
+    kept = out.copy(), d_hat.copy()
+    law.omega_dot(*states[1])
+    assert law.d_hat is not d_hat
+    np.testing.assert_array_equal(out, kept[0])
+    np.testing.assert_array_equal(d_hat, kept[1])

@@ -82,3 +82,35 @@ def test_wind_observer_tracks_a_gust():
     # per second through a 6 m/s gust.
     assert np.max(np.abs(est - truth)) < 2.0
     assert np.max(np.abs(est[-1] - truth[-1])) < 0.5
+
+
+def test_estimates_are_new_arrays_each_tick_and_gains_change_in_place():
+    # Logs keep each tick's estimate; a gain change keeps the estimate and acts from the next
+    # tick, with the update of eq. (13) over the step.
+    rng = np.random.default_rng(2)
+    dt = 0.01
+    ndo = DisturbanceObserver([1.0] * 6)
+    kept, prev = [], None
+    for k in range(6):
+        nu, f, g_u = rng.normal(size=6), rng.normal(size=6), rng.normal(size=6)
+        if k == 3:
+            ndo.L = np.array([0.5, 0.1, 2.0, 0.0, 3.0, 0.2])
+        before = ndo.f_hat.copy()
+        est = ndo.correct(dt, nu, f)
+        if prev is not None:
+            nu0, f0, g_u0 = prev
+            gain = 1.0 - np.exp(-ndo.L * dt)
+            want = before + gain * ((nu - nu0) / dt - 0.5 * (f0 + f) - g_u0 - before)
+            np.testing.assert_allclose(est, want, rtol=1e-13, atol=1e-15)
+        else:
+            np.testing.assert_array_equal(est, before)
+        kept.append((est, est.copy()))
+        ndo.record(g_u)
+        prev = nu, f, g_u
+    assert all(np.array_equal(a, b) for a, b in kept)
+    wobs = WindObserver(1.0, 0.75)
+    kept = []
+    for _ in range(5):
+        v_w = wobs.update(dt, rng.normal(size=3), rng.normal(size=3))
+        kept.append((v_w, v_w.copy()))
+    assert all(np.array_equal(a, b) for a, b in kept)

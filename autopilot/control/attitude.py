@@ -22,8 +22,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
-from autopilot.guidance import wrap
+from autopilot.guidance import wrap, wrap_jit
+
+# Law numbers of the compiled kernel.
+_BS, _SMC, _BSMC1, _BSMC2 = 0, 1, 2, 3
+_NO_ESTIMATE = np.zeros(3)  # d_hat of the laws without an adaptive estimate (never written)
 
 
 def switching(s: np.ndarray, layer: float) -> np.ndarray:
@@ -31,6 +36,23 @@ def switching(s: np.ndarray, layer: float) -> np.ndarray:
     if layer <= 0.0:
         return np.sign(s)
     return np.clip(s / layer, -1.0, 1.0)
+
+
+@njit(cache=True)
+def _switching(s, layer):
+    """:func:`switching` of one component."""
+    if layer <= 0.0:
+        if s > 0.0:
+            return 1.0
+        if s < 0.0:
+            return -1.0
+        return s  # 0 (or NaN) passes
+    x = s / layer
+    if x > 1.0:
+        return 1.0
+    if x < -1.0:
+        return -1.0
+    return x
 
 
 def euler_rate_matrices(phi: float, theta: float, phi_dot: float, theta_dot: float):
@@ -45,8 +67,94 @@ def euler_rate_matrices(phi: float, theta: float, phi_dot: float, theta_dot: flo
     return j, dj_dphi * phi_dot + dj_dth * theta_dot
 
 
+@njit(cache=True)
+def _omega_dot(law, dt, eta, omega, eta_d, eta_d_dot, eta_d_ddot, k1, layer, g0, g1, g2,
+               adapt, gamma_d, d_hat, out):
+    """omega_dot_d of the attitude law number ``law`` (the equations of the module docstring).
+
+    Gains g0, g1, g2: BS K2; SMC lambda, k, zeta; BSMC1 lambda1, h1, zeta; BSMC2 zeta_0,
+    h21, h22, with the adaptive estimate ``d_hat`` (eq. 51) when ``adapt``. ``out`` (4, 3)
+    receives omega_dot_d, z1, z1_dot and d_hat after the tick.
+    """
+    phi, theta = eta[0], eta[1]
+    sf, cf = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(theta), math.cos(theta)
+    p, q, r = omega[0], omega[1], omega[2]
+    tt = st / ct
+    phi_dot = p + (sf * q + cf * r) * tt
+    theta_dot = cf * q - sf * r
+    psi_dot = (sf * q + cf * r) / ct
+    # J(eta) of eq. (4) and J_dot omega, as in euler_rate_matrices.
+    tj = math.tan(theta)
+    sec2 = 1.0 / ct**2
+    j01, j02, j11, j12, j21, j22 = sf * tj, cf * tj, cf, -sf, sf / ct, cf / ct
+    jd01 = cf * tj * phi_dot + sf * sec2 * theta_dot
+    jd02 = -sf * tj * phi_dot + cf * sec2 * theta_dot
+    jd11 = -sf * phi_dot
+    jd12 = -cf * phi_dot
+    jd21 = cf / ct * phi_dot + sf * tj / ct * theta_dot
+    jd22 = -sf / ct * phi_dot + cf * tj / ct * theta_dot
+    jdw0 = jd01 * q + jd02 * r
+    jdw1 = jd11 * q + jd12 * r
+    jdw2 = jd21 * q + jd22 * r
+    z1, z1_dot = out[1], out[2]
+    z1[0] = eta[0] - eta_d[0]
+    z1[1] = eta[1] - eta_d[1]
+    z1[2] = wrap_jit(eta[2] - eta_d[2])
+    z1_dot[0] = phi_dot - eta_d_dot[0]
+    z1_dot[1] = theta_dot - eta_d_dot[1]
+    z1_dot[2] = psi_dot - eta_d_dot[2]
+    zeta = 0.0
+    if law == _BSMC2:
+        zeta = g0 + max(abs(z1[0]), abs(z1[1]), abs(z1[2]))  # eq. (46)
+    a = np.empty(3)
+    z2 = np.empty(3)
+    for i in range(3):
+        e, e_dot, dd = z1[i], z1_dot[i], eta_d_ddot[i]
+        z2[i] = e_dot + k1 * e
+        if law == _BS:
+            a[i] = dd - k1 * e_dot - e - g0 * z2[i]
+        elif law == _SMC:
+            s = e_dot + g0 * e
+            a[i] = dd - g0 * e_dot - g1 * s - g2 * _switching(s, layer)
+        elif law == _BSMC1:
+            s = g0 * e + e_dot + k1 * e
+            a[i] = dd - k1 * e_dot - g0 * e_dot - g1 * s - g2 * _switching(s, layer)
+        else:
+            a[i] = (dd - k1 * e_dot - g1 * e - g2 * z2[i]
+                    - zeta * _switching(z2[i], layer))
+    a[0] -= jdw0
+    a[1] -= jdw1
+    a[2] -= jdw2
+    # J^-1 of eq. (4), written out.
+    w_dot = out[0]
+    w_dot[0] = a[0] - st * a[2]
+    w_dot[1] = cf * a[1] + sf * ct * a[2]
+    w_dot[2] = -sf * a[1] + cf * ct * a[2]
+    d_next = out[3]
+    if law == _BSMC2 and adapt:
+        # d_hat_dot = gamma_d J^T z2 (eq. 51); omega_dot_d takes the estimate before the step.
+        jtz0 = z2[0]
+        jtz1 = j01 * z2[0] + j11 * z2[1] + j21 * z2[2]
+        jtz2 = j02 * z2[0] + j12 * z2[1] + j22 * z2[2]
+        gain = dt * gamma_d
+        d_next[0] = d_hat[0] + gain * jtz0
+        d_next[1] = d_hat[1] + gain * jtz1
+        d_next[2] = d_hat[2] + gain * jtz2
+        for i in range(3):
+            w_dot[i] -= d_hat[i]
+    else:
+        for i in range(3):
+            d_next[i] = d_hat[i]
+
+
 class AttitudeLaw:
-    """Interface: ``omega_dot(...)`` gives omega_dot_d (3,) in rad/s^2."""
+    """Interface: ``omega_dot(...)`` gives omega_dot_d (3,) in rad/s^2.
+
+    A law is the methods :meth:`eta_ddot` and :meth:`adapt` (NumPy, readable, used by
+    :meth:`omega_dot_numpy`); the four laws of the paper also run as one compiled kernel,
+    which :meth:`omega_dot` calls with the gains read from :attr:`p` on every tick.
+    """
 
     name = "base"
 
@@ -54,6 +162,7 @@ class AttitudeLaw:
         self.k1 = p["ATT_K1"]
         self.layer = p["ATT_BLAYER"]
         self.p = p
+        self._last = None
 
     def eta_ddot(self, z1, z1_dot, eta_d_ddot) -> np.ndarray:
         raise NotImplementedError
@@ -66,7 +175,40 @@ class AttitudeLaw:
         """The law's sliding (or last backstepping) variable, for logs and tests."""
         return z1_dot + self.k1 * z1
 
+    def kernel_args(self) -> tuple | None:
+        """(law number, g0, g1, g2, adapt, gamma_d) for the compiled kernel; None: no kernel."""
+        return None
+
+    @property
+    def last_z1(self) -> np.ndarray:
+        """z1 (eq. 18) of the last tick."""
+        if self._last is None:
+            raise AttributeError("last_z1: no tick yet")
+        return self._last[1]
+
+    @property
+    def last_z1_dot(self) -> np.ndarray:
+        """z1_dot (eq. 19) of the last tick."""
+        if self._last is None:
+            raise AttributeError("last_z1_dot: no tick yet")
+        return self._last[2]
+
     def omega_dot(self, dt, eta, omega, eta_d, eta_d_dot, eta_d_ddot) -> np.ndarray:
+        args = self.kernel_args()
+        if args is None:
+            return self.omega_dot_numpy(dt, eta, omega, eta_d, eta_d_dot, eta_d_ddot)
+        law, g0, g1, g2, adapt, gamma_d = args
+        out = np.empty((4, 3))
+        d_hat = self.d_hat if adapt else _NO_ESTIMATE
+        _omega_dot(law, dt, eta, omega, eta_d, eta_d_dot, eta_d_ddot, self.k1, self.layer,
+                   g0, g1, g2, adapt, gamma_d, d_hat, out)
+        self._last = out
+        if adapt:
+            self.d_hat = out[3]
+        return out[0]
+
+    def omega_dot_numpy(self, dt, eta, omega, eta_d, eta_d_dot, eta_d_ddot) -> np.ndarray:
+        """:meth:`omega_dot` from :meth:`eta_ddot` and :meth:`adapt`, in NumPy."""
         phi, theta = eta[0], eta[1]
         sf, cf = math.sin(phi), math.cos(phi)
         st, ct = math.sin(theta), math.cos(theta)
@@ -76,7 +218,7 @@ class AttitudeLaw:
         j, j_dot = euler_rate_matrices(phi, theta, eta_dot[0], eta_dot[1])
         z1 = np.array([eta[0] - eta_d[0], eta[1] - eta_d[1], wrap(eta[2] - eta_d[2])])
         z1_dot = eta_dot - eta_d_dot
-        self.last_z1, self.last_z1_dot = z1, z1_dot
+        self._last = (None, z1, z1_dot)
         a = self.eta_ddot(z1, z1_dot, eta_d_ddot) - j_dot @ omega
         # J^-1 of eq. (4), written out.
         inv = np.array([a[0] - st * a[2], cf * a[1] + sf * ct * a[2], -sf * a[1] + cf * ct * a[2]])
@@ -86,6 +228,9 @@ class AttitudeLaw:
 class Backstepping(AttitudeLaw):
     name = "bs"
 
+    def kernel_args(self):
+        return _BS, self.p["ATT_K2"], 0.0, 0.0, 0, 0.0
+
     def eta_ddot(self, z1, z1_dot, eta_d_ddot):
         k1, k2 = self.k1, self.p["ATT_K2"]
         z2 = z1_dot + k1 * z1
@@ -94,6 +239,10 @@ class Backstepping(AttitudeLaw):
 
 class SlidingMode(AttitudeLaw):
     name = "smc"
+
+    def kernel_args(self):
+        p = self.p
+        return _SMC, p["SMC_LAMBDA"], p["SMC_K"], p["ATT_ZETA"], 0, 0.0
 
     def surface(self, z1, z1_dot):
         return z1_dot + self.p["SMC_LAMBDA"] * z1
@@ -107,6 +256,10 @@ class SlidingMode(AttitudeLaw):
 
 class BSMC1(AttitudeLaw):
     name = "bsmc1"
+
+    def kernel_args(self):
+        p = self.p
+        return _BSMC1, p["ATT_LAMBDA1"], p["ATT_H1"], p["ATT_ZETA"], 0, 0.0
 
     def surface(self, z1, z1_dot):
         return self.p["ATT_LAMBDA1"] * z1 + z1_dot + self.k1 * z1
@@ -124,6 +277,11 @@ class BSMC2(AttitudeLaw):
     def __init__(self, p: dict):
         super().__init__(p)
         self.d_hat = np.zeros(3)
+
+    def kernel_args(self):
+        p = self.p
+        return (_BSMC2, p["ATT_ZETA0"], p["ATT_H1"], p["ATT_H2"], p["ATT_ADAPT"],
+                p["ATT_GAMMA_D"])
 
     def eta_ddot(self, z1, z1_dot, eta_d_ddot):
         z2 = z1_dot + self.k1 * z1
