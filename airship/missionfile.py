@@ -29,7 +29,11 @@ The helix (:func:`helix_mission`) is the paper's reference trajectory, eq. (66)
 R = V_h T / (2 pi), right/clockwise seen from above for ``direction=+1``) and a steady climb V_z,
 from ``start`` in NED about home. It comes in two forms:
 
-* ``"waypoints"``: NAV_WAYPOINT items sampled on the analytic helix, evenly in time.
+* ``"waypoints"``: NAV_WAYPOINT items: the start, the vertices of a polygon circumscribing the
+  helix's circle with sides tangent to it at points evenly spaced in time (each vertex at the
+  altitude of the helix half-way along its fillet), and the end. The mission reference's
+  largest-fit fillets of such a polygon are the circle itself, so the flown path is eq. (66)
+  to the items' resolution, leaving the start along the helix's tangent.
 * ``"loiter"``: a NAV_WAYPOINT at the start, then ONE NAV_LOITER_TURNS about the helix centre at
   the final altitude, param1 = turns, param3 = the signed radius (positive = clockwise, MAVLink's
   convention). Our semantics of NAV_LOITER_TURNS: the vehicle climbs (or descends) evenly from
@@ -318,10 +322,11 @@ def helix_mission(home: mav.Home, speed: float = 20.0, period: float | None = No
     ``speed`` V_h (m/s, > 0); the turn from ``period`` T (s) or ``radius`` (m), not both
     (neither: T = 300 s); ``climb`` V_z (m/s, positive up); ``turns`` (> 0, fractional ok);
     ``start`` the NED point at t = 0 (m about home); ``direction`` +1 turns right (clockwise seen
-    from above), -1 left. Items: DO_CHANGE_SPEED to ``speed``, then for ``form`` "waypoints" the
-    start and ``ceil(turns * points_per_turn)`` more NAV_WAYPOINTs evenly spaced in time up to and
-    including the end, or for "loiter" a NAV_WAYPOINT at the start and one NAV_LOITER_TURNS about
-    the centre at the final altitude (see the module docstring for its climbing semantics).
+    from above), -1 left. Items: DO_CHANGE_SPEED to ``speed``, then for ``form`` "waypoints"
+    NAV_WAYPOINTs at the start, at ``ceil(turns * points_per_turn)`` vertices of the circumscribed
+    polygon and at the end (see the module docstring), or for "loiter" a NAV_WAYPOINT at the
+    start and one NAV_LOITER_TURNS about the centre at the final altitude (see the module
+    docstring for its climbing semantics).
     """
     period, radius = helix_turn(speed, period, radius)
     speed = float(speed)
@@ -354,20 +359,31 @@ def helix_mission(home: mav.Home, speed: float = 20.0, period: float | None = No
 
     items = [_change_speed(speed)]
     targets = []  # (item, intended NED) of the position items, checked below
+    centre = (start[0], start[1] + direction * radius)  # R to the right of north for a right turn
     if form == "waypoints":
         segments = max(1, math.ceil(turns * points_per_turn - 1e-9))
-        if segments + 2 > M.MAX_ITEMS:
+        if segments + 3 > M.MAX_ITEMS:
             raise ValueError(f"{turns:g} turns at {points_per_turn} points per turn need "
-                             f"{segments + 2} items, more than the autopilot's {M.MAX_ITEMS}")
-        for k in range(segments + 1):
-            # The last sample is exactly t = duration, the end of the last turn.
-            t = duration if k == segments else k * duration / segments
-            p = helix.sample(t)[0]
-            targets.append((_waypoint(p, home), p))
+                             f"{segments + 3} items, more than the autopilot's {M.MAX_ITEMS}")
+        # The polygon circumscribes the circle, its sides tangent to it at the points
+        # k * duration / segments, the start and the end among them: the largest-fit fillets
+        # of the mission reference (autopilot/mission_reference.py) then have radius R and
+        # touch the sides at those points, so the flown path is the circle itself from the
+        # first metre, leaving the start along the helix's tangent. Each vertex's altitude is
+        # the helix's at its fillet's midpoint, where the reference attains it.
+        half = 0.5 * duration / segments
+        out = 1.0 / math.cos(math.pi * turns / segments)  # centre to vertex, in radii
+        targets.append((_waypoint(start, home), start))
+        for k in range(segments):
+            p = helix.sample((2 * k + 1) * half)[0]
+            vertex = (centre[0] + out * (p[0] - centre[0]), centre[1] + out * (p[1] - centre[1]),
+                      p[2])
+            targets.append((_waypoint(vertex, home), vertex))
+        end = helix.sample(duration)[0]
+        targets.append((_waypoint(end, home), end))
     else:
-        # Centre of eq. (66)'s circle: R to the right of the initial heading (north) for a right
-        # turn, to the left for a left turn; at the final altitude.
-        centre = (start[0], start[1] + direction * radius, end_down)
+        # The loiter about eq. (66)'s centre, at the final altitude.
+        centre = (*centre, end_down)
         loiter = _tidy_alt(M.item_at(centre, home, M.NAV_LOITER_TURNS, relative=True,
                                      param1=turns, param2=0.0, param3=direction * radius,
                                      param4=0.0))

@@ -63,7 +63,7 @@ def add_parser(subparsers) -> argparse._SubParsersAction:
     h.add_argument("--turns", type=number("turns", 0.0, strict=True), default=1.0,
                    help="number of turns, fractional ok (default 1)")
     h.add_argument("--points-per-turn", type=integer("points per turn", 3), default=36,
-                   help="waypoints per turn for --form waypoints (default 36)")
+                   help="polygon vertices per turn for --form waypoints (default 36)")
     h.add_argument("--start", type=_triple("start", "N,E,D"), default=(40.0, -50.0, -19960.0),
                    metavar="N,E,D", help="start point, m NED about home "
                                          "(default 40,-50,-19960)")

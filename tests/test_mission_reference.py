@@ -174,6 +174,33 @@ def test_helix_as_a_waypoint_polygon_reproduces_the_helix(period):
         assert np.linalg.norm(ref.sample(tp)[0] - items[q].ned(HOME1)) < inscribed + 0.01
 
 
+@pytest.mark.parametrize("ppt", [3, 12, 36, 72])
+@pytest.mark.parametrize("direction", [+1, -1])
+def test_the_helix_mission_waypoint_form_flies_the_analytic_helix(ppt, direction):
+    """``airship mission helix --form waypoints`` circumscribes the circle, so the largest-fit
+    fillets are the helix itself: joined at its start at speed, the reference is eq. (66) to
+    the resolution of the items (degE7, mm) from the first metre (until it brakes for the
+    end, which the autopilot replaces with an orbit)."""
+    from airship.missionfile import helix_mission
+
+    h = Helix((40.0, -50.0, -19960.0), 20.0, 1.0, direction * 300.0)
+    items = helix_mission(HOME1, turns=4, points_per_turn=ppt, direction=direction)
+    ref = MissionReference(items, HOME1, 0.0, items[1].ned(HOME1), np.array([20.0, 0.0, 0.0]))
+    check_smooth(ref)
+    ts, p, v, a = grid(ref, 0.0, 600.0, 0.25)
+    want = [h.sample(t) for t in ts]
+    assert np.abs(p - [w[0] for w in want]).max() < 0.05
+    assert np.abs(v - [w[1] for w in want]).max() < 0.01
+    # The items' resolution (1 cm, 1 mm) leaves straight stretches of a few mm between some
+    # fillets (no centripetal acceleration there) and slope changes of a few 1e-5 (altitude
+    # blends a few cm long at the vertical budget): only a rare sample sees them.
+    off = np.linalg.norm(a[:, :2] - [w[2][:2] for w in want], axis=1)
+    assert np.mean(off > 1e-3) < 0.01 and off.max() < 20.0**2 / h.radius + 1e-9
+    assert np.mean(np.abs(a[:, 2]) > 1e-3) < 0.02
+    # Each vertex is reached in order at its fillet's midpoint, on the helix.
+    assert [q for _, q in ref.passages] == list(range(1, len(items)))
+
+
 def helix_loiter_mission(h: Helix, home: Home):
     """Waypoint at the helix start, one turn around its centre up 300 m, then on north."""
     start = np.array(h.start)

@@ -68,34 +68,48 @@ def test_round_trip_of_awkward_values():
 @pytest.mark.parametrize("turns, ppt, segments", [(1.0, 36, 36), (1.5, 36, 54), (0.1, 36, 4),
                                                   (2.0, 3, 6)])
 @pytest.mark.parametrize("direction", [+1, -1])
-def test_waypoints_lie_on_the_analytic_helix(home, turns, ppt, segments, direction):
+def test_waypoints_circumscribe_the_analytic_helix(home, turns, ppt, segments, direction):
     items = MF.helix_mission(home, turns=turns, points_per_turn=ppt, direction=direction)
     speed, wps = items[0], items[1:]
     assert (speed.command, speed.frame) == (M.DO_CHANGE_SPEED, M.FRAME_MISSION)
     assert (speed.param1, speed.param2, speed.param3) == (1.0, 20.0, -1.0)
     assert (speed.x, speed.y, speed.z) == (0, 0, 0.0)
-    assert len(wps) == segments + 1
-    helix = Helix((40.0, -50.0, -19960.0), v_h=20.0, v_z=1.0, period=direction * 300.0)
-    duration = turns * 300.0
-    for k, it in enumerate(wps):
+    assert len(wps) == segments + 2  # the start, a vertex per segment, the end
+    for it in wps:
         assert (it.command, it.frame) == (M.NAV_WAYPOINT, M.FRAME_GLOBAL_RELATIVE_ALT_INT)
         assert (it.param1, it.param2, it.param3) == (0.0, 0.0, 0.0) and math.isnan(it.param4)
-        p = helix.sample(k * duration / segments)[0]
-        assert np.linalg.norm(it.ned(home) - p) < 0.02
-    # Independently of Helix: on the cylinder of radius R about the centre, climbing evenly.
+    helix = Helix((40.0, -50.0, -19960.0), v_h=20.0, v_z=1.0, period=direction * 300.0)
+    duration = turns * 300.0
+    ned = [it.ned(home) for it in wps]
+    assert np.linalg.norm(ned[0] - helix.sample(0.0)[0]) < 0.02
+    assert np.linalg.norm(ned[-1] - helix.sample(duration)[0]) < 0.02
+    # Independently of Helix: the sides touch the circle of radius R about the centre at the
+    # helix's points k * duration / segments (the midpoints of the sides between vertices,
+    # the start and the end themselves), and each vertex carries the altitude of the helix
+    # half-way between its two points of contact.
     centre = np.array([40.0, -50.0 + direction * R_PAPER])
-    for k, it in enumerate(wps):
-        p = it.ned(home)
-        assert abs(np.linalg.norm(p[:2] - centre) - R_PAPER) < 0.02
-        assert it.z == pytest.approx(19960.0 + k * duration / segments, abs=1e-3)
-    assert wps[0].z == pytest.approx(19960.0, abs=1e-3)
-    assert np.linalg.norm(wps[0].ned(home) - [40.0, -50.0, -19960.0]) < 0.02
+    half_angle = math.pi * turns / segments
+    for k in range(segments):
+        vertex = ned[1 + k]
+        assert abs(np.linalg.norm(vertex[:2] - centre) - R_PAPER / math.cos(half_angle)) < 0.02
+        assert wps[1 + k].z == pytest.approx(19960.0 + (k + 0.5) * duration / segments, abs=1e-3)
+    for k in range(1, segments):
+        contact = 0.5 * (ned[k] + ned[k + 1])
+        assert abs(np.linalg.norm(contact[:2] - centre) - R_PAPER) < 0.02
+    # The first side leaves the start along the helix's tangent (north), the last arrives at
+    # the end along it.
+    first = ned[1] - ned[0]
+    assert abs(math.atan2(first[1], first[0])) < 1e-4
+    last = ned[-1] - ned[-2]
+    v_end = helix.sample(duration)[1]
+    cross, dot = last[0] * v_end[1] - last[1] * v_end[0], last[:2] @ v_end[:2]
+    assert abs(math.atan2(cross, dot)) < 1e-4
 
 
 def test_right_turn_goes_east_and_left_turn_west_from_a_northward_start():
     home = mav.Home()
-    right = MF.helix_mission(home, points_per_turn=36)[2].ned(home)
-    left = MF.helix_mission(home, points_per_turn=36, direction=-1)[2].ned(home)
+    right = MF.helix_mission(home, points_per_turn=36)[3].ned(home)
+    left = MF.helix_mission(home, points_per_turn=36, direction=-1)[3].ned(home)
     assert right[0] > 40.0 and left[0] > 40.0          # both head north first
     assert right[1] > -50.0 > left[1]                  # right: east; left: west
     assert right[1] - (-50.0) == pytest.approx(-50.0 - left[1], abs=0.02)
@@ -305,7 +319,7 @@ def test_cli_writes_the_helix(tmp_path, capsys):
                    "--home", "47.1,8.5,400", "--out", str(out)) == 0
     summary = capsys.readouterr().out
     assert summary.count("\n") == 1
-    assert "26 items" in summary and "radius 954.93 m" in summary
+    assert "27 items" in summary and "radius 954.93 m" in summary
     assert "climb 1 m/s" in summary and "600 s" in summary
     expected = MF.helix_mission(mav.Home(47.1, 8.5, 400.0), turns=2.0, points_per_turn=12)
     assert all(same_item(a, b) for a, b in zip(expected, MF.load_wpl(out), strict=True))
