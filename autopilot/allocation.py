@@ -967,6 +967,30 @@ class ActiveSetAllocator:
         self._ws = ws
         return res
 
+    # Internal entry point for a compiled caller that runs :func:`_wls_kernel` itself (the
+    # autopilot's control tick): the same solve as :meth:`solve`, without its Python around it.
+    def _wls_start(self, n: int):
+        """(W_u, W_v, gamma, max_iter, u, ws, warm) of a WLS solve on n inputs with the
+        constructor's weights (checked there): pass them to :func:`_wls_kernel` with
+        ``check_weights=False``, then the outcome to :meth:`_wls_finish`."""
+        if self.mode != "wls" or self._W_u is None or self._W_v is None:
+            raise ValueError("_wls_start: needs mode 'wls' and the constructor's W_u and W_v")
+        warm = self._u is not None and self._u.shape[0] == n
+        u = self._u if warm else np.empty(n)
+        ws = self._ws if warm else np.zeros(n)
+        return self._W_u, self._W_v, self.gamma, self.max_iter, u, ws, warm
+
+    def _wls_finish(self, status, B, v, lo, hi, u_p, x, active, iterations, converged, u, ws):
+        """Take the outcome of a :meth:`_wls_start` solve as :meth:`solve` does: raise on a
+        bad value (nothing changed), else keep the result and the warm start u, ws."""
+        if status:
+            _raise_bad_values(B, v, lo, hi, u_p, self._W_u, self._W_v, False)
+        res = _result(B, v, x, active, iterations, converged)
+        self._last = res
+        self._u = u
+        self._ws = ws
+        return res
+
 
 # ---------------------------------------------------------------------------------------------
 # Thrust recovery: spec section 4 and paper eq. (11).

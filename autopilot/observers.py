@@ -96,6 +96,14 @@ class DisturbanceObserver:
         """G U (6,) of the commands that will be held until the next tick."""
         self._g_u = np.asarray(g_u, dtype=float)
 
+    def _correct_args(self):
+        """(L, f_hat, G U, whether G U was recorded, memory): the arguments after dt, nu and
+        F of :func:`_ndo_correct`, for a compiled caller that runs the correction itself (the
+        autopilot's control tick); it then assigns the new :attr:`f_hat`."""
+        g_u = self._g_u
+        return (self._L, self.f_hat, _NO_COMMANDS if g_u is None else g_u, g_u is not None,
+                self._mem)
+
 
 class WindObserver:
     """Wind observer of eqs. (70)-(71): position and wind estimates from air data.

@@ -111,3 +111,76 @@ def test_a_gain_change_takes_effect_at_the_next_tick_and_keeps_the_estimates():
     with pytest.raises(ValueError, match="VEL_K3"):
         core.set_params(dict(values, VEL_K3=-1.0))
     assert core.params["VEL_K3"] == 1.0  # a refused set changes nothing
+
+
+@pytest.mark.parametrize("profile", [V.PAPER, V.PAPER_DT], ids=lambda p: p.name)
+def test_the_compiled_tick_keeps_allocator_observer_and_log_consistent(profile):
+    from airship import dynamics as D
+    from autopilot.core import ALLOC_ROWS, AutopilotCore
+    from gcs_tools.harness import measure
+    from params import table
+    from sitl.plant import Plant
+
+    sc = get_scenario("III", disturbance_scale=0.0127)
+    plant = Plant(profile, sc.env, sc.x0)
+    core = AutopilotCore(profile, table.load_set("do-bsmc2"), sc.reference)
+    for _ in range(300):
+        m = measure(plant)
+        prev = core.act.copy()
+        cmd = core.step(m)
+        plant.step(cmd)
+    # The allocation problem is the one linearised about the previous command.
+    qbar = 0.5 * profile.rho * m.airspeed**2
+    jac = D.control_jacobian(prev, qbar, profile)[ALLOC_ROWS]
+    if not profile.diff_thrust:
+        jac = np.column_stack([jac[:, 0] + jac[:, 1], jac[:, 2:]])
+    np.testing.assert_array_equal(core._B, jac)
+    # The allocator's result and warm start are the command.
+    res = core.alloc.last
+    if profile.diff_thrust:
+        np.testing.assert_array_equal(res.u, cmd)
+    else:
+        assert cmd[0] == cmd[1]
+        np.testing.assert_array_equal(res.u, cmd[[0, 2, 3, 4, 5, 6]])
+    np.testing.assert_array_equal(core.alloc._u, res.u)
+    np.testing.assert_array_equal(res.residual, core._B @ res.u - core._v)
+    lo, hi = core._box[0], core._box[1]
+    assert np.all(lo <= res.u) and np.all(res.u <= hi)
+    # The log, and the observer's record of the commands.
+    log = core.last
+    assert log.cmd is cmd and core.act is cmd
+    np.testing.assert_array_equal(log.achieved, D.f_control(cmd, qbar, core.P))
+    np.testing.assert_allclose(core.ndo._g_u, core.Minv @ log.achieved, rtol=1e-12, atol=1e-15)
+    np.testing.assert_array_equal(log.f_hat, core.ndo.f_hat)
+    assert log.f_hat is not core.ndo.f_hat
+    assert abs(log.demand[1]) <= 1e-9 * np.abs(log.demand).max()  # no side force demanded
+    c = cmd.tolist()
+    tilt = min(profile.tilt_max, math.radians(core.params["ALLOC_TILT_MAX"]))
+    assert log.saturated == (max(c[0], c[1]) >= profile.thrust_max
+                             or min(c[0], c[1]) <= profile.thrust_min or abs(c[2]) >= tilt
+                             or max(map(abs, c[3:])) >= profile.surf_max)
+
+
+def test_a_law_or_weight_change_mid_flight_makes_a_new_law_or_allocator():
+    from autopilot.core import AutopilotCore
+    from gcs_tools.harness import measure
+    from params import table
+    from sitl.plant import Plant
+
+    sc = get_scenario("III", disturbance_scale=0.0127)
+    plant = Plant(V.PAPER_DT, sc.env, sc.x0)
+    core = AutopilotCore(V.PAPER_DT, table.load_set("do-bsmc2"), sc.reference)
+    for _ in range(200):
+        plant.step(core.step(measure(plant)))
+    law, alloc = core.law, core.alloc
+    core.set_params(dict(core.params, CTRL_LIMIT=0, ALLOC_MU_STEP=0.01))
+    assert core.law is law and core.alloc is alloc
+    core.set_params(dict(core.params, CTRL_LAW=1, ALLOC_W_X=2e5))
+    assert core.law is not law and core.law.name == "smc"
+    assert core.alloc is not alloc and core.alloc.last is None
+    for _ in range(200):
+        cmd = core.step(measure(plant))
+        plant.step(cmd)
+        assert np.all(np.isfinite(cmd))
+    np.testing.assert_array_equal(core.alloc.last.u, cmd)
+    assert alloc.last is not core.alloc.last
