@@ -22,14 +22,16 @@ two cores shared with other jobs, best of 5 x 500 calls; ``pytest -s -k timing``
 
 ==========================================================  ============
 wire_round_trip_measurement                                 about 6 us
-wire_round_trip_actuators                                   about 4 us
+wire_round_trip_actuators                                   about 2 us
 encode_sensors + encode_datagram + decode + decode_sensors  75 to 100 us
 encode_actuators + encode + decode + decode_actuators       15 to 23 us
 ==========================================================  ============
 
 Of the full sensor path, about 23 us is building the four messages, 17 us packing them and
 32 us decoding them; the fast path packs the 16 float32 values with one ``struct`` call, the
-same conversion pymavlink's ``pack`` uses.
+same conversion pymavlink's ``pack`` uses. The in-process harness rounds inside compiled code
+(:func:`wire_round_sensors`, :func:`wire_round_actuators`: under 1 us each), equal to these to
+the bit (tested in tests/test_plant.py).
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ import struct
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from pymavlink.dialects.v20 import ardupilotmega as dialect
 
 from airship import frames
@@ -109,6 +112,7 @@ _NO_COVARIANCE = [math.nan] * 21  # ODOMETRY: NaN marks an unknown covariance
 _INT16_MAX = 32767
 _UINT16_MAX = 65535
 _UINT64_MAX = 2**64 - 1
+_F32_OVERFLOW = 2.0**128 - 2.0**103  # the smallest magnitude that rounds to float32 infinity
 
 
 def mavutil():
@@ -486,6 +490,27 @@ def wire_round_trip_measurement(time_usec: int, p_n, q, v_b, w_b, airspeed: floa
     return _packet(tu, _F_SENSORS.unpack(packed))
 
 
+@njit(cache=True)
+def wire_round_sensors(v) -> bool:
+    """In place, compiled: the 16 sensor values as :func:`wire_round_trip_measurement` gives them.
+
+    ``v`` (at least 16,) holds p_n (3), q (4), v_b (3), w_b (3), airspeed, alpha, beta (SI,
+    rad); they become their float32 wire values (angles through degrees), as float64. Returns
+    False, leaving ``v`` unspecified, where :func:`encode_sensors` raises (a non-finite value or
+    one beyond the float32 range); only entries 0..15 are touched.
+    """
+    v[14] = v[14] / DEG
+    v[15] = v[15] / DEG
+    for i in range(16):
+        x = v[i]
+        if not math.isfinite(x) or abs(x) >= _F32_OVERFLOW:
+            return False
+        v[i] = np.float64(np.float32(x))
+    v[14] = v[14] * DEG
+    v[15] = v[15] * DEG
+    return True
+
+
 # ---------------------------------------------------------------------------------------------
 # Autopilot -> SITL: actuators. Channel map: 0 T_p, 1 T_s (N, / thrust scale), 2 mu (rad,
 # / tilt_max), 3 d_eL, 4 d_eR, 5 d_rU, 6 d_rB (rad, / surf_max); 7..15 zero, ignored.
@@ -585,6 +610,38 @@ def decode_actuators(msg, profile: VehicleProfile) -> tuple[int, np.ndarray]:
     return msg.time_usec, _physical(msg.controls[:N_ACT], _scales(profile))
 
 
+@njit(cache=True)
+def _round_actuators_into(out, a, scales) -> bool:
+    """:func:`_normalised`, float32, :func:`_physical`, compiled; False for a non-finite ``a``."""
+    for i in range(N_ACT):
+        if not math.isfinite(a[i]):
+            return False
+    for i in range(N_ACT):
+        r = a[i] / scales[i]
+        r = 1.0 if r > 1.0 else (-1.0 if r < -1.0 else r)
+        c = np.float64(np.float32(r))
+        if not -math.inf < c < math.inf:
+            out[i] = math.nan
+        else:
+            out[i] = (1.0 if c > 1.0 else (-1.0 if c < -1.0 else c)) * scales[i]
+    return True
+
+
+def wire_round_actuators(act, scales: np.ndarray) -> np.ndarray:
+    """The physical command ``act`` (7,) as the SITL decodes it from the wire (float32).
+
+    ``scales`` is :func:`actuator_scales` of the profile (computed once by the caller). The
+    arithmetic of :func:`wire_round_trip_actuators`, whose errors it raises.
+    """
+    a = np.asarray(act, dtype=np.float64)
+    if a.shape == (N_ACT,):
+        out = np.empty(N_ACT)
+        if _round_actuators_into(out, a, scales):
+            return out
+    s = tuple(scales.tolist())
+    return _physical(_F_ACT.unpack(_F_ACT.pack(*_normalised(a, s))), s)  # raises
+
+
 def wire_round_trip_actuators(time_usec: int, act, profile: VehicleProfile
                               ) -> tuple[int, np.ndarray]:
     """What the SITL sees after encode_actuators -> Codec -> decode_actuators, fast.
@@ -592,9 +649,7 @@ def wire_round_trip_actuators(time_usec: int, act, profile: VehicleProfile
     Same errors as :func:`encode_actuators`; equal bit for bit to the real path (tested).
     """
     tu = _check_usec(time_usec)
-    scales = _scales(profile)
-    u = _F_ACT.unpack(_F_ACT.pack(*_normalised(act, scales)))
-    return tu, _physical(u, scales)
+    return tu, wire_round_actuators(act, np.array(_scales(profile)))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -9,6 +9,7 @@ non-finite state) stops there and says so; its metrics cover what was flown.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -20,12 +21,14 @@ from airship import vehicle as V
 from autopilot.core import AutopilotCore, Measurement
 from params import table
 from sitl.environment import Environment, Turbulence
-from sitl.plant import Plant
+from sitl.plant import N_SENSE, Plant
 from sitl.scenarios import Scenario, get_scenario
 
 LOST_ERROR_M = 2000.0
 LOST_PITCH = 80.0 * math.pi / 180.0
 RECORD_EVERY = 10  # ticks: 10 Hz records
+_new = object.__new__
+_LOST_ERROR_SQ = (LOST_ERROR_M * (1.0 - 1e-9)) ** 2  # below: surely not lost (see fly)
 
 
 @dataclass
@@ -61,15 +64,43 @@ class Flight:
             "v_w_hat", "v_w", "cmd", "saturated")}
 
 
-def measure(plant: Plant, wire: bool = False) -> Measurement:
-    """The autopilot's measurements of the plant; with ``wire``, as MAVLink delivers them."""
-    p_n, q, v_b, w_b, va, alpha, beta = plant.sensors()
+_M_FIELDS = ("t", "p_n", "q", "v_b", "w_b", "airspeed", "alpha", "beta")
+# Measurement is a plain frozen dataclass: filling its __dict__ makes the same object as its
+# __init__ does (object.__setattr__ per field), in a third of the time.
+_M_PLAIN = (tuple(f.name for f in dataclasses.fields(Measurement)) == _M_FIELDS
+            and not hasattr(Measurement, "__post_init__")
+            and "__slots__" not in vars(Measurement))
+
+
+def _measurement(plant: Plant, out: np.ndarray, wire: bool) -> Measurement:
+    """The Measurement from :meth:`Plant.sense`'s ``out`` (rounded in place with ``wire``)."""
+    t = plant.t
     if wire:
-        pkt = mav.wire_round_trip_measurement(mav.usec(plant.t), p_n, q, v_b, w_b, va, alpha,
-                                              beta)
-        return Measurement(**pkt.as_dict())
-    return Measurement(t=plant.t, p_n=p_n, q=q, v_b=v_b, w_b=w_b, airspeed=va, alpha=alpha,
-                       beta=beta)
+        tu = mav.usec(t)
+        if tu > mav._UINT64_MAX or not mav.wire_round_sensors(out):
+            # The reference path, for its errors (the wire refuses these values).
+            return Measurement(**mav.wire_round_trip_measurement(tu, *plant.sensors()).as_dict())
+        t = tu / 1e6
+    va, alpha, beta = out[13:16].tolist()
+    if _M_PLAIN:
+        m = _new(Measurement)
+        m.__dict__.update(t=t, p_n=out[0:3], q=out[3:7], v_b=out[7:10], w_b=out[10:13],
+                          airspeed=va, alpha=alpha, beta=beta)
+        return m
+    return Measurement(t=t, p_n=out[0:3], q=out[3:7], v_b=out[7:10], w_b=out[10:13],
+                       airspeed=va, alpha=alpha, beta=beta)
+
+
+def measure(plant: Plant, wire: bool = False) -> Measurement:
+    """The autopilot's measurements of the plant; with ``wire``, as MAVLink delivers them.
+
+    The values of ``plant.sensors()`` (with ``wire``, of
+    :func:`airship.mavlink.wire_round_trip_measurement` of them) to the bit, from one compiled
+    call (:meth:`Plant.sense`).
+    """
+    out = np.empty(N_SENSE)
+    plant.sense(out)
+    return _measurement(plant, out, wire)
 
 
 def fly(controller: str, scenario: Scenario, profile: V.VehicleProfile,
@@ -93,17 +124,27 @@ def fly(controller: str, scenario: Scenario, profile: V.VehicleProfile,
     period = 1.0 / values["SCHED_CTRL_HZ"]
     next_ctrl = -1.0
     cmd = None
+    scales = None
+    # The plant's step and the next measurement are one compiled call (Plant.step_sense);
+    # out holds the sensors and the true wind of this step (sitl.plant.sense_into).
+    out = np.empty(N_SENSE)
+    finite = plant.sense(out)
+    empty, step_sense, measurement = np.empty, plant.step_sense, _measurement
     for k in range(n + 1):
-        m = measure(plant, wire)
+        m = measurement(plant, out, wire)
         # The control task at SCHED_CTRL_HZ, the command held between ticks: the same
         # schedule as the autopilot process (autopilot.hil).
         if m.t >= next_ctrl - 1e-6:
             cmd = core.step(m)
             next_ctrl = m.t + period
             if wire:
-                _, cmd = mav.wire_round_trip_actuators(mav.usec(m.t), cmd, profile)
+                # mav.wire_round_trip_actuators (m.t is a valid wire time), the profile's
+                # scales computed once.
+                if scales is None:
+                    scales = mav.actuator_scales(profile)
+                cmd = mav.wire_round_actuators(cmd, scales)
+        log = core.last
         if k % RECORD_EVERY == 0:
-            log = core.last
             rec.t.append(m.t)
             rec.p.append(m.p_n)
             rec.p_r.append(log.p_r)
@@ -115,27 +156,43 @@ def fly(controller: str, scenario: Scenario, profile: V.VehicleProfile,
             rec.d_hat.append(log.d_hat)
             rec.f_true.append(f_true)
             rec.v_w_hat.append(log.v_w_hat)
-            rec.v_w.append(plant.wind())
+            rec.v_w.append(out[16:19])
             rec.cmd.append(cmd)
             rec.saturated.append(log.saturated)
             if progress is not None:
                 progress(m.t, duration)
-        err = float(np.linalg.norm(m.p_n - core.last.p_r))
-        reason = ""
-        if not np.all(np.isfinite(plant.x)):
-            reason = "non-finite state"
-        elif err > LOST_ERROR_M:
-            reason = f"position error {err:.0f} m"
-        elif abs(core.last.eta[1]) > LOST_PITCH:
-            reason = f"pitch {math.degrees(core.last.eta[1]):.0f} deg"
-        if reason:
-            rec.lost_control_at, rec.lost_reason = m.t, reason
-            break
+        # The position error, first as plain floats: np.linalg.norm only near the limit.
+        p0, p1, p2 = m.p_n.tolist()
+        r0, r1, r2 = np.asarray(log.p_r).tolist()
+        d0, d1, d2 = p0 - r0, p1 - r1, p2 - r2
+        far = d0 * d0 + d1 * d1 + d2 * d2 > _LOST_ERROR_SQ
+        if not finite or far or abs(log.eta[1]) > LOST_PITCH:
+            err = float(np.linalg.norm(m.p_n - log.p_r))
+            reason = ""
+            if not finite:
+                reason = "non-finite state"
+            elif err > LOST_ERROR_M:
+                reason = f"position error {err:.0f} m"
+            elif abs(log.eta[1]) > LOST_PITCH:
+                reason = f"pitch {math.degrees(log.eta[1]):.0f} deg"
+            if reason:
+                rec.lost_control_at, rec.lost_reason = m.t, reason
+                break
         if k < n:
-            plant.step(cmd)
+            out = empty(N_SENSE)
+            finite = step_sense(cmd, out)
     rec.wall_s = time.perf_counter() - t0
     rec.final_state = plant.x.copy()
     return rec
+
+
+def warm_kernels() -> None:
+    """Compile (or load from numba's on-disk cache) the plant's, the wire's and the control
+    tick's kernels by flying a few ticks in process. Processes started afterwards load them
+    from the cache in milliseconds instead of compiling for 10-20 s each on a fresh checkout,
+    which would stall a SITL and autopilot pair that start together."""
+    fly("do-bsmc2", get_scenario("I", disturbance_scale=0.0127), V.PAPER_DT, duration=0.05,
+        wire=True)
 
 
 def metrics(f: Flight, after: float = 60.0) -> dict:

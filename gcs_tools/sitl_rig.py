@@ -56,6 +56,18 @@ def free_instance() -> int:
     raise RuntimeError("no free instance")
 
 
+_WARM = []
+
+
+def _warm_kernels_once() -> None:
+    """The compiled kernels in numba's cache before the first pair of processes starts."""
+    if not _WARM:
+        from gcs_tools.harness import warm_kernels
+
+        warm_kernels()
+        _WARM.append(True)
+
+
 class SitlRig:
     """One SITL + autopilot pair in lockstep (by default) on free ports.
 
@@ -109,6 +121,7 @@ class SitlRig:
     def start(self, connect_timeout: float = 30.0) -> GroundClient:
         """Both processes up, the vehicle's heartbeat heard and its position known (the SITL's
         data reached it: it can arm): the ground client."""
+        _warm_kernels_once()
         self.start_autopilot()
         self.start_sitl()
         self.ground = GroundClient(port=self.listen_port)

@@ -176,6 +176,73 @@ def simulate(t0, step0, x0, act0, cmds, dt, P, Minv, env, turb, record_every):
     return times, states, acts, x, act
 
 
+@njit(cache=True)
+def plant_step_into(act_out, x_out, act, x, cmd, t, dt, P, Minv, env, turb):
+    """One :meth:`Plant.step` in one compiled call: the actuators and the state after it.
+
+    :func:`actuator_step` then :func:`rk4_step` from ``(act, x)`` at time ``t``, written into
+    ``act_out`` (7,) and ``x_out`` (14,): the same arithmetic as calling them in turn.
+    """
+    a = actuator_step(act, cmd, dt, P)
+    for i in range(D.N_ACT):
+        act_out[i] = a[i]
+    rk4_into(x_out, np.empty((5, S.N_STATE)), t, x, a, dt, P, Minv, env, turb)
+
+
+@njit(cache=True)
+def wind_at(x, t, env, turb):
+    """True wind NED (3-tuple, m/s) at state ``x`` and time ``t``, the gust as in
+    :func:`gust_started`."""
+    vw, _, _ = E.wind(x[S.X_AIR], env, turb, t, gust_started(t, env))
+    return vw
+
+
+@njit(cache=True)
+def air_data_at(x, t, P, env, turb):
+    """``(airspeed, alpha, beta, v_w)`` of state ``x`` at time ``t`` (see :class:`Plant`).
+
+    ``v_w`` is the true wind, NED, as a 3-tuple; the gust runs as in :func:`gust_started`.
+    """
+    vw = wind_at(x, t, env, turb)
+    r = frames.rotation(x[3:7])
+    vwb = frames.to_body(r, vw)
+    va, _, alpha, beta = D.air_data(x[7] - vwb[0], x[8] - vwb[1], x[9] - vwb[2], P)
+    return va, alpha, beta, vw
+
+
+N_SENSE = 19
+"""Entries written by :func:`sense_into` (see there)."""
+
+
+@njit(cache=True)
+def sense_into(out, x, t, P, env, turb):
+    """The sensors and the wind in one compiled call, into ``out`` (19,); whether x is finite.
+
+    ``out``: p_n (3), q (4), v_b (3), w_b (3) as in the state, then airspeed, alpha, beta (as
+    :meth:`Plant.sensors`), then the true wind NED (3, as :meth:`Plant.wind`). Returns whether
+    every entry of the state ``x`` is finite.
+    """
+    for i in range(13):
+        out[i] = x[i]
+    va, alpha, beta, vw = air_data_at(x, t, P, env, turb)
+    out[13], out[14], out[15] = va, alpha, beta
+    out[16], out[17], out[18] = vw[0], vw[1], vw[2]
+    finite = True
+    for i in range(x.shape[0]):
+        if not math.isfinite(x[i]):
+            finite = False
+    return finite
+
+
+@njit(cache=True)
+def step_sense_into(act_out, x_out, out, act, x, cmd, t, t_next, dt, P, Minv, env, turb):
+    """:func:`plant_step_into` from time ``t``, then :func:`sense_into` the new state at
+    ``t_next`` (the time after the step as the plant counts it, see :meth:`Plant.step_sense`).
+    """
+    plant_step_into(act_out, x_out, act, x, cmd, t, dt, P, Minv, env, turb)
+    return sense_into(out, x_out, t_next, P, env, turb)
+
+
 PLANT_DT = 0.01
 """The integration step, s: 100 Hz."""
 
@@ -223,11 +290,23 @@ class Plant:
     def step(self, cmd) -> np.ndarray:
         """Apply ``cmd`` (7,) through the actuators and advance one step; returns the state."""
         cmd = np.asarray(cmd, dtype=np.float64)
-        self.act = actuator_step(self.act, cmd, self.dt, self.P)
-        self.x = rk4_step(self.t, self.x, self.act, self.dt, self.P, self.Minv, self.E,
-                          self.turb)
+        act, x = np.empty(D.N_ACT), np.empty(S.N_STATE)
+        plant_step_into(act, x, self.act, self.x, cmd, self.t0 + self.steps * self.dt, self.dt,
+                        self.P, self.Minv, self.E, self.turb)
+        self.act, self.x = act, x
         self.steps += 1
         return self.x
+
+    def step_sense(self, cmd, out) -> bool:
+        """:meth:`step`, then :meth:`sense` into ``out`` (19,), in one compiled call."""
+        cmd = np.asarray(cmd, dtype=np.float64)
+        act, x = np.empty(D.N_ACT), np.empty(S.N_STATE)
+        t0, steps, dt = self.t0, self.steps, self.dt
+        finite = step_sense_into(act, x, out, self.act, self.x, cmd, t0 + steps * dt,
+                                 t0 + (steps + 1) * dt, dt, self.P, self.Minv, self.E, self.turb)
+        self.act, self.x = act, x
+        self.steps = steps + 1
+        return finite
 
     def run(self, cmds, record_every: int = 1):
         """Fly ``cmds`` (n, 7), one command per step; returns ``(times, states, acts)``."""
@@ -244,25 +323,25 @@ class Plant:
 
     def wind(self) -> np.ndarray:
         """True wind at the current time and place, NED (m/s)."""
-        vw, _, _ = E.wind(self.x[S.X_AIR], self.E, self.turb, self.t,
-                          gust_started(self.t, self.E))
-        return np.array(vw)
+        return np.array(wind_at(self.x, self.t, self.E, self.turb))
 
     def air_data(self) -> tuple[float, float, float]:
         """True airspeed (m/s), angle of attack and sideslip (rad)."""
-        r = frames.rotation(self.x[3:7])
-        vwb = frames.to_body(r, self.wind())
-        va, _, alpha, beta = D.air_data(self.x[7] - vwb[0], self.x[8] - vwb[1],
-                                        self.x[9] - vwb[2], self.P)
+        va, alpha, beta, _ = air_data_at(self.x, self.t, self.P, self.E, self.turb)
         return va, alpha, beta
 
     def sensors(self) -> tuple:
         """What the vehicle's sensors report now (true values, no noise yet):
         ``(p_n, q, v_b, w_b, airspeed, alpha, beta)`` in m, -, m/s, rad/s, m/s, rad, rad."""
         x = self.x
-        va, alpha, beta = self.air_data()
+        va, alpha, beta, _ = air_data_at(x, self.t, self.P, self.E, self.turb)
         return (x[S.PN].copy(), x[S.QUAT].copy(), x[S.VB].copy(), x[S.WB].copy(), va, alpha,
                 beta)
+
+    def sense(self, out) -> bool:
+        """The sensors and the true wind now, into ``out`` (shape (19,), see :func:`sense_into`);
+        whether the state is finite. The values of :meth:`sensors` and :meth:`wind`."""
+        return sense_into(out, self.x, self.t, self.P, self.E, self.turb)
 
     def derivatives(self) -> np.ndarray:
         """x_dot at the current state and actuator positions."""

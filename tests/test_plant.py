@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -342,3 +343,159 @@ def test_bad_environment_and_plant_arguments_are_refused():
         Plant(V.PAPER, Environment(), at_rest(), dt=0.0)
     with pytest.raises(ValueError, match="columns"):
         Plant(V.PAPER, Environment(), at_rest()).run(np.zeros((3, 6)))
+
+
+# ---------------------------------------------------------------------------------------------
+# The compiled fast paths of the plant and the in-process harness equal the step-by-step
+# reference to the bit (tests/test_lockstep.py relies on it: SITL and harness must agree).
+
+
+def _bits(a) -> bytes:
+    return np.asarray(a, dtype=np.float64).tobytes()
+
+
+def _reference_sensors(plant):
+    """Plant.sensors() and Plant.wind() as they were written before the compiled sense."""
+    from sitl.plant import gust_started
+
+    x, t = plant.x, plant.t
+    vw, _, _ = E.wind(x[S.X_AIR], plant.E, plant.turb, t, gust_started(t, plant.E))
+    vwb = frames.to_body(frames.rotation(x[3:7]), np.array(vw))
+    va, _, alpha, beta = D.air_data(x[7] - vwb[0], x[8] - vwb[1], x[9] - vwb[2], plant.P)
+    return (x[S.PN].copy(), x[S.QUAT].copy(), x[S.VB].copy(), x[S.WB].copy(), va, alpha,
+            beta), np.array(vw)
+
+
+def _fast_path_flight(n=700):
+    sc = get_scenario("III", disturbance_scale=0.2, gust_start=1.0, turbulence_seed=5)
+    rng = np.random.default_rng(21)
+    cmds = trim_command() + rng.normal(size=(n, D.N_ACT)) * [300, 300, 0.3, 0.2, 0.2, 0.2, 0.2]
+    cmds[::37, 3] = math.nan  # a non-finite channel holds that actuator
+    return sc, cmds
+
+
+def test_step_and_sense_equal_the_step_by_step_reference_bit_for_bit():
+    from sitl.plant import N_SENSE, rk4_step
+
+    sc, cmds = _fast_path_flight()
+    a = Plant(V.PAPER_DT, sc.env, sc.x0, act0=trim_command())  # Plant.step_sense
+    b = Plant(V.PAPER_DT, sc.env, sc.x0, act0=trim_command())  # Plant.step
+    x, act = sc.x0.copy(), trim_command()                      # reference arithmetic
+    out = np.empty(N_SENSE)
+    assert a.sense(out)
+    for k, c in enumerate(cmds):
+        x_prev = b.x
+        act = actuator_step(act, c, a.dt, a.P)
+        x = rk4_step(k * a.dt, x, act, a.dt, a.P, a.Minv, a.E, a.turb)
+        assert a.step_sense(c, out)
+        b.step(c)
+        assert x_prev is not b.x  # a new state array every step
+        for p in (a, b):
+            assert _bits(p.x) == _bits(x) and _bits(p.act) == _bits(act)
+        assert a.steps == b.steps == k + 1 and a.t == b.t
+        ref, vw = _reference_sensors(a)
+        assert _bits(np.concatenate(ref[:4])) == _bits(out[:13])
+        assert _bits(ref[4:]) == _bits(out[13:16]) and _bits(vw) == _bits(out[16:19])
+        if k % 50 == 0:
+            got = a.sensors()
+            assert all(_bits(g) == _bits(r) for g, r in zip(got, ref, strict=True))
+            assert all(type(g) is float for g in got[4:])
+            assert _bits(a.air_data()) == _bits(ref[4:]) and _bits(a.wind()) == _bits(vw)
+    assert a.x[S.X_AIR] > 0.0  # the gust ran
+    nan_state = sc.x0.copy()
+    nan_state[5] = math.nan
+    assert not Plant(V.PAPER_DT, sc.env, nan_state).sense(out)
+
+
+def test_harness_measure_equals_the_reference_measurement_bit_for_bit():
+    from airship import mavlink as M
+    from autopilot.core import Measurement
+    from gcs_tools import harness as H
+
+    sc, cmds = _fast_path_flight(300)
+    plant = Plant(V.PAPER_DT, sc.env, sc.x0, act0=trim_command())
+    assert H._M_PLAIN
+    for c in cmds:
+        plant.step(c)
+        for wire in (False, True):
+            got = H.measure(plant, wire)
+            ref = plant.sensors()
+            if wire:
+                want = Measurement(**M.wire_round_trip_measurement(M.usec(plant.t), *ref)
+                                   .as_dict())
+            else:
+                want = Measurement(plant.t, *ref)
+            assert type(got) is Measurement
+            for f in H._M_FIELDS:
+                g, w = getattr(got, f), getattr(want, f)
+                assert type(g) is type(w) and _bits(g) == _bits(w), (wire, f)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        got.t = 0.0
+
+
+def _wire_reference(v):
+    """wire_round_trip_measurement of 16 values, or None where it raises."""
+    from airship import mavlink as M
+
+    try:
+        pkt = M.wire_round_trip_measurement(1, v[0:3], v[3:7], v[7:10], v[10:13], v[13], v[14],
+                                            v[15])
+    except ValueError:
+        return None
+    return np.array([*pkt.p_n, *pkt.q, *pkt.v_b, *pkt.w_b, pkt.airspeed, pkt.alpha, pkt.beta])
+
+
+def test_compiled_sensor_rounding_equals_the_wire_bit_for_bit():
+    from airship import mavlink as M
+
+    rng = np.random.default_rng(9)
+    big = 2.0**128 - 2.0**103  # rounds to float32 infinity; the next double below does not
+    cases = [rng.normal(size=16) * scale for scale in (1e-42, 1e-6, 1.0, 1e6, 1e30) * 100]
+    for special in (-0.0, 1e-45, 3.4e38, big, np.nextafter(big, 0.0), -big, math.nan,
+                    math.inf, -math.inf, 1e39):
+        for i in (0, 6, 13, 14, 15):
+            v = rng.normal(size=16)
+            v[i] = special
+            cases.append(v)
+    refused = 0
+    for v in cases:
+        want = _wire_reference(v)
+        got = v.copy()
+        ok = M.wire_round_sensors(got)
+        assert ok == (want is not None), v
+        if ok:
+            assert _bits(got) == _bits(want)
+        else:
+            refused += 1
+    assert refused >= 25
+
+
+def test_compiled_actuator_rounding_equals_the_wire_bit_for_bit():
+    from airship import mavlink as M
+
+    tx, rx = M.Codec(1, 1), M.Codec(1, 2)
+    for profile in (V.PAPER, V.PAPER_DT, V.PHYSICAL):
+        scales = M.actuator_scales(profile)
+        rng = np.random.default_rng(10)
+        for k in range(300):
+            act = rng.normal(size=D.N_ACT) * scales * (10.0 ** rng.uniform(-42, 0.5))
+            (msg,) = rx.decode(tx.encode(M.encode_actuators(k, act, profile)))
+            _, want = M.decode_actuators(msg, profile)
+            assert _bits(M.wire_round_actuators(act, scales)) == _bits(want)
+            assert _bits(M.wire_round_trip_actuators(k, act, profile)[1]) == _bits(want)
+    for bad in (np.array([0.0, 0.0, 0.0, math.nan, 0.0, 0.0, 0.0]), np.zeros(6)):
+        with pytest.raises(ValueError):
+            M.wire_round_actuators(bad, scales)
+
+
+def test_harness_reports_a_position_error_with_the_exact_norm():
+    from gcs_tools.harness import fly
+    from sitl.scenarios import Scenario
+
+    sc = get_scenario("I", disturbance_scale=0.0)
+    start = State(p_n=(2500.0, 1234.5, -20000.0), euler=(0.0, 0.0, 0.0), v_b=(0.0, 0.0, 0.0),
+                  w_b=(0.0, 0.0, 0.0))
+    f = fly("do-bsmc2", Scenario("far", sc.env, start, sc.reference), V.PAPER_DT, duration=1.0)
+    a = f.arrays()
+    err = float(np.linalg.norm(a["p"][0] - a["p_r"][0]))
+    assert f.lost_control_at == 0.0 and f.lost_reason == f"position error {err:.0f} m"
