@@ -1,8 +1,14 @@
 """`airship fly`: the helix uploaded as a mission and flown by the two processes in lockstep.
 
-The same 600 s of Scenario I (holdable scale) are flown once in process on the analytic helix
-of eq. (66); both mission forms must track it as well (RMS error after 60 s within 20 %),
-report the items reached in order, and record every telemetry topic at its rate.
+The same 600 s of Scenario I are flown once in process on the analytic helix of eq. (66); both
+mission forms must track it as well (RMS error after 60 s within 20 %), report the items
+reached in order, and record every telemetry topic at its rate.
+
+The scale is 0.0075, holdable with a margin, not the edge of authority (0.0127, `make demo`'s):
+there the joining is authority-limited (surfaces at their limits from 2 s to 100 s) and the
+tail of its transient, which the RMS after 60 s measures, is bimodal. Moving the analytic
+helix's start by up to 1 cm gives 1.5 or 2.4 m; at 0.0075 it gives 0.231-0.240 m, and the
+waypoint form 0.24 m at 36 and 72 points per turn (docs/missions.md).
 """
 
 from __future__ import annotations
@@ -21,7 +27,7 @@ from gcs_tools.telemetry_tools import flight_arrays, load_record
 from sitl.scenarios import get_scenario
 from sitl.truth import TOPICS as SITL_TOPICS
 
-SCALE = 0.0127
+SCALE = 0.0075
 DURATION = 600.0
 
 
@@ -43,18 +49,9 @@ def test_the_uploaded_helix_flies_like_the_analytic_one(tmp_path, in_process, fo
     m = run_fly("I", "do-bsmc2", duration=DURATION, out=str(tmp_path), form=form,
                 disturbance_scale=SCALE, quiet=True)
     assert m["lost_control_at_s"] is None
+    # Both forms fly the analytic helix to the items' resolution (test_mission_reference.py).
     ratio = m["rms_error_after_60s_m"] / in_process["rms_error_after_60s_m"]
-    if form == "loiter":  # one NAV_LOITER_TURNS is the analytic helix itself
-        assert 0.8 < ratio < 1.2, (m["rms_error_after_60s_m"],
-                                   in_process["rms_error_after_60s_m"])
-    else:
-        # The RMS after 60 s is mostly the end of the joining transient (10 m at 60 s, gone
-        # by 150 s), and that tail is sensitive to the first seconds of the reference, which
-        # here is a chord, not the helix's tangent: in process 1.1-2.9 m for 36, 72 and 120
-        # points per turn against 1.5 m on the analytic helix, and still 2.3 m at 36 points
-        # with the vertices pushed out so that the flown circle is the helix's to 5 mm.
-        # Held: no worse than twice the analytic result, the same steady tracking from 150 s.
-        assert ratio < 2.0, (m["rms_error_after_60s_m"], in_process["rms_error_after_60s_m"])
+    assert 0.8 < ratio < 1.2, (m["rms_error_after_60s_m"], in_process["rms_error_after_60s_m"])
     steady = _rms_after(flight_arrays(load_record(tmp_path / "telemetry.jsonl")), 150.0)
     # Steady tracking (6-9 cm, the guider's lag on the circle): within 3 cm of the analytic.
     assert abs(steady - in_process["rms_after_150"]) < 0.03, (steady,
