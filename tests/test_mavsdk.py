@@ -59,7 +59,7 @@ def test_mavsdk_mission_raw_uploads_and_downloads_the_helix(rig):
     r = rig(scenario="nominal")
     missions = {form: helix_mission(HOME, form=form, turns=1) for form in ("waypoints", "loiter")}
     # What the items hold: a speed change, then positions whose yaw (param4) is NaN, "unchanged".
-    assert len(missions["waypoints"]) == 38 and len(missions["loiter"]) == 3
+    assert len(missions["waypoints"]) == 39 and len(missions["loiter"]) == 3
     assert all(math.isnan(it.param4) for it in missions["waypoints"][1:])
 
     async def session():
@@ -67,7 +67,7 @@ def test_mavsdk_mission_raw_uploads_and_downloads_the_helix(rig):
             system = await gs.autopilot(10.0)
             mission = gs.mission_raw(system)
             # Waypoints first, then the loiter form over it: the second upload replaces the
-            # 38 items by 3, which a stale item would show.
+            # 39 items by 3, which a stale item would show.
             for form, items in missions.items():
                 sent = to_raw(items)
                 await within(mission.upload_mission(sent), 8.0, f"upload of the {form} helix",
