@@ -376,6 +376,16 @@ def _step(u, ws, free, idx, m, p, lo, hi):
 
 
 @njit(cache=True)
+def _back_substitute(A, b, m):
+    """Solve the upper-triangular ``A[:m, :m] x = b[:m]`` in place (x in b[:m])."""
+    for c in range(m - 1, -1, -1):
+        s = b[c]
+        for q in range(c + 1, m):
+            s -= A[c, q] * b[q]
+        b[c] = s / A[c, c]
+
+
+@njit(cache=True)
 def _lu_solve(A, b, m):
     """Solve ``A[:m, :m] x = b[:m]`` in place (x in b) by LU with partial pivoting, as
     LAPACK's dgesv; A is overwritten."""
@@ -396,11 +406,7 @@ def _lu_solve(A, b, m):
                 for q in range(c + 1, m):
                     A[r, q] -= f * A[c, q]
                 b[r] -= f * b[c]
-    for c in range(m - 1, -1, -1):
-        s = b[c]
-        for q in range(c + 1, m):
-            s -= A[c, q] * b[q]
-        b[c] = s / A[c, c]
+    _back_substitute(A, b, m)
 
 
 @njit(cache=True)
@@ -435,11 +441,7 @@ def _qr_lstsq(A, b, m):
         for r in range(c, rows):
             b[r] -= t * A[r, c]
         A[c, c] = diag
-    for c in range(m - 1, -1, -1):
-        s = b[c]
-        for q in range(c + 1, m):
-            s -= A[c, q] * b[q]
-        b[c] = s / A[c, c]
+    _back_substitute(A, b, m)
 
 
 # ---------------------------------------------------------------------------------------------

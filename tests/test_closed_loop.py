@@ -91,17 +91,23 @@ def test_loss_of_control_is_detected_and_the_run_ends_cleanly():
     assert m["saturated_fraction"] > 0.5
 
 
-def test_a_gain_change_takes_effect_at_the_next_tick_and_keeps_the_estimates():
+def _core_in_flight(scenario: str, scale: float, ticks: int):
+    """A DO-BSMC2 core and its plant (paper-dt) after ``ticks`` ticks of ``scenario``."""
     from autopilot.core import AutopilotCore
     from gcs_tools.harness import measure
     from params import table
     from sitl.plant import Plant
 
-    sc = get_scenario("I", disturbance_scale=0.01)
+    sc = get_scenario(scenario, disturbance_scale=scale)
     plant = Plant(V.PAPER_DT, sc.env, sc.x0)
     core = AutopilotCore(V.PAPER_DT, table.load_set("do-bsmc2"), sc.reference)
-    for _ in range(500):
+    for _ in range(ticks):
         plant.step(core.step(measure(plant)))
+    return core, plant
+
+
+def test_a_gain_change_takes_effect_at_the_next_tick_and_keeps_the_estimates():
+    core, plant = _core_in_flight("I", 0.01, 500)
     f_hat, d_hat = core.ndo.f_hat.copy(), core.law.d_hat.copy()
     values = dict(core.params, VEL_K3=1.0)
     core.set_params(values)
@@ -162,16 +168,9 @@ def test_the_compiled_tick_keeps_allocator_observer_and_log_consistent(profile):
 
 
 def test_a_law_or_weight_change_mid_flight_makes_a_new_law_or_allocator():
-    from autopilot.core import AutopilotCore
     from gcs_tools.harness import measure
-    from params import table
-    from sitl.plant import Plant
 
-    sc = get_scenario("III", disturbance_scale=0.0127)
-    plant = Plant(V.PAPER_DT, sc.env, sc.x0)
-    core = AutopilotCore(V.PAPER_DT, table.load_set("do-bsmc2"), sc.reference)
-    for _ in range(200):
-        plant.step(core.step(measure(plant)))
+    core, plant = _core_in_flight("III", 0.0127, 200)
     law, alloc = core.law, core.alloc
     core.set_params(dict(core.params, CTRL_LIMIT=0, ALLOC_MU_STEP=0.01))
     assert core.law is law and core.alloc is alloc
