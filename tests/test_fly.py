@@ -7,7 +7,7 @@ reached in order, and record every telemetry topic at its rate.
 The scale is 0.0075, holdable with a margin, not the edge of authority (0.0127, `make demo`'s):
 there the joining is authority-limited (surfaces at their limits from 2 s to 100 s) and the
 tail of its transient, which the RMS after 60 s measures, is bimodal. Moving the analytic
-helix's start by up to 1 cm gives 1.5 or 2.4 m; at 0.0075 it gives 0.231-0.240 m, and the
+helix's start by up to 1 cm gives about 1.55 or 2.3 m; at 0.0075 it gives 0.231-0.240 m, and the
 waypoint form 0.24 m at 36 and 72 points per turn (docs/missions.md).
 """
 
