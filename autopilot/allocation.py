@@ -449,16 +449,23 @@ def _qr_lstsq(A, b, m):
 
 
 @njit(cache=True)
+def _residual_into(Bs, vs, u, out):
+    """``Bs u - vs`` into ``out[:k]`` (the weighted virtual-control residual)."""
+    k, n = Bs.shape
+    for i in range(k):
+        s = 0.0
+        for j in range(n):
+            s += Bs[i, j] * u[j]
+        out[i] = s - vs[i]
+
+
+@njit(cache=True)
 def _wls_gradient(use_ls, H, f, Bs, vs, wu2, u, u_p, t, g):
     """Half the cost gradient into g: ``H u - f`` (normal equations) or, from residuals,
     ``Bs^T (Bs u - vs) + W_u^2 (u - u_p)`` (least-squares path); t is scratch of size k."""
     k, n = Bs.shape
     if use_ls:
-        for i in range(k):
-            s = 0.0
-            for j in range(n):
-                s += Bs[i, j] * u[j]
-            t[i] = s - vs[i]
+        _residual_into(Bs, vs, u, t)
         for j in range(n):
             s = 0.0
             for i in range(k):
@@ -556,11 +563,7 @@ def _wls_kernel(B, v, lo, hi, u_p, W_u, W_v, check_weights, gamma, u, ws, warm, 
         m = _free_indices(free, idx)
         if m:
             if use_ls:
-                for i in range(k):
-                    s = 0.0
-                    for j in range(n):
-                        s += Bs[i, j] * u[j]
-                    r[i] = s - vs[i]
+                _residual_into(Bs, vs, u, r)
                 for j in range(n):
                     r[k + j] = W_u[j] * (u[j] - u_p[j])
                 for c in range(m):

@@ -7,6 +7,7 @@ directory; the fixture keeps the logs of a failed test under ``out/test-logs/``.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import signal
@@ -56,16 +57,12 @@ def free_instance() -> int:
     raise RuntimeError("no free instance")
 
 
-_WARM = []
-
-
+@functools.cache
 def _warm_kernels_once() -> None:
     """The compiled kernels in numba's cache before the first pair of processes starts."""
-    if not _WARM:
-        from gcs_tools.harness import warm_kernels
+    from gcs_tools.harness import warm_kernels
 
-        warm_kernels()
-        _WARM.append(True)
+    warm_kernels()
 
 
 class SitlRig:
