@@ -1,8 +1,11 @@
-"""Shared library of the airship flight stack.
+"""The shared library of the airship flight stack, imported by ``sitl``, ``autopilot`` and
+``gcs_tools`` (never the other way round).
 
-Vehicle profiles (paper Table 1), frames, the dynamics terms of the spec (M_a, f_k, f_GB,
-f_A, f_w, control forces), the state layout, steady-flight (trim) and authority analysis,
-mission items and files, the one MAVLink adapter and the Zenoh session helpers. Pure apart
-from ``zenoh_link``'s sessions: no sockets, no processes, no clock. Imported by ``sitl``,
-``autopilot`` and ``gcs_tools``.
+- ``physics``: constants, vehicle profiles, frames, the state layout, the dynamics terms;
+- ``analysis``: steady flight (trim) and actuator authority;
+- ``mission``: mission items, files, reference trajectories, geodesy;
+- ``topics``: every telemetry schema;
+- ``io``: the only modules that import pymavlink or zenoh.
+
+Everything outside ``io`` is pure: no sockets, processes, clock or randomness.
 """

@@ -16,12 +16,12 @@ import signal
 import sys
 from pathlib import Path
 
-from airship import mavlink as mav
-from airship import vehicle as V
-from autopilot import store
-from autopilot.gcs import GCS_LISTEN_PORT, GCS_PORT, GcsLink, mode_number
-from autopilot.hil import Autopilot
-from autopilot.vehicle import REFERENCES, Vehicle
+from airship.io import mavlink as mav
+from airship.physics import vehicle as V
+from autopilot.link import store
+from autopilot.link.gcs import GCS_LISTEN_PORT, GCS_PORT, GcsLink, mode_number
+from autopilot.link.hil import Autopilot
+from autopilot.flight.vehicle import REFERENCES, Vehicle
 from params import table
 
 PARAMS_FILE = "params.json"
@@ -176,9 +176,9 @@ def main(argv=None) -> int:
 def warm_up(vehicle: Vehicle) -> None:
     """Load the compiled kernels and the controller's imports before the loop starts, so that
     the first tick does not pay for them (about 0.3-0.9 s otherwise)."""
-    from airship.state import State
-    from airship.trajectory import Helix
-    from autopilot.core import AutopilotCore, Measurement
+    from airship.physics.state import State
+    from airship.mission.trajectory import Helix
+    from autopilot.control.core import AutopilotCore, Measurement
 
     x = State(p_n=(0.0, 0.0, -20000.0), euler=(0.0, 0.0, 0.0), v_b=(18.0, 0.0, 0.0),
               w_b=(0.0, 0.0, 0.0)).pack()
@@ -189,7 +189,7 @@ def warm_up(vehicle: Vehicle) -> None:
 
 def _mission_server(path: Path, vehicle: Vehicle):
     """The mission protocol, with the stored mission in force from the start."""
-    from autopilot.mission_protocol import MissionServer
+    from autopilot.link.missions import MissionServer
 
     server = MissionServer(str(path), on_change=vehicle.set_mission,
                            statustext=lambda severity, text: vehicle.events.append(
@@ -199,8 +199,8 @@ def _mission_server(path: Path, vehicle: Vehicle):
 
 
 def _telemetry(args, params: dict):
-    from airship import zenoh_link
-    from autopilot.telemetry import Telemetry
+    from airship.io import zenoh_link
+    from autopilot.link.telemetry import Telemetry
 
     ep = zenoh_link.endpoints(args.instance)
     session = zenoh_link.open_session(listen=[ep["autopilot"]], config_file=args.zenoh_config)

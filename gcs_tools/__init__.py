@@ -1,4 +1,4 @@
-"""What a person runs: the ``airship`` command, analysis tools and the in-process harness.
-
-May import ``autopilot``, ``sitl`` and ``airship``.
-"""
+"""What a person runs: ``cli`` (the ``airship`` command), ``ground`` (the ground client and
+telemetry tools), ``studies`` (compare, fly, demo, bench, plots), ``sim`` (the one in-process
+loop) and ``rig`` (the two processes started together). May import ``autopilot``, ``sitl``
+and ``airship``."""

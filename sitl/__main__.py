@@ -15,8 +15,8 @@ import sys
 
 import numpy as np
 
-from airship import mavlink as mav
-from airship import vehicle as V
+from airship.io import mavlink as mav
+from airship.physics import vehicle as V
 from sitl.scenarios import NAMES, get_scenario
 from sitl.server import LinkLost, Server
 
@@ -113,7 +113,7 @@ def main(argv=None) -> int:
 
 
 def _truth(args):
-    from airship import zenoh_link
+    from airship.io import zenoh_link
     from sitl.truth import SitlTruth
 
     ep = zenoh_link.endpoints(args.instance)

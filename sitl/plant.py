@@ -14,11 +14,11 @@ import math
 import numpy as np
 from numba import njit
 
-from airship import dynamics as D
-from airship import frames
-from airship import state as S
-from airship import vehicle as V
-from airship.vehicle import VehicleProfile
+from airship.physics import dynamics as D
+from airship.physics import frames
+from airship.physics import state as S
+from airship.physics import vehicle as V
+from airship.physics.vehicle import VehicleProfile
 from sitl import environment as E
 from sitl.environment import Environment
 
@@ -257,7 +257,7 @@ class Plant:
     env : Environment
         Disturbance, uncertainty and wind.
     x0 : ndarray, shape (14,)
-        Initial state (:mod:`airship.state` layout).
+        Initial state (:mod:`airship.physics.state` layout).
     act0 : ndarray, shape (7,), optional
         Initial actuator positions (default: all zero).
     dt : float

@@ -17,8 +17,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from airship.state import State
-from airship.trajectory import Helix
+from airship.physics.state import State
+from airship.mission.trajectory import Helix
 from sitl.environment import PAPER_DISTURBANCE, Environment, Gust, Turbulence
 
 NAMES = ("nominal", "I", "II", "III")

@@ -27,8 +27,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from airship import mavlink as mav
-from airship.vehicle import VehicleProfile
+from airship.io import mavlink as mav
+from airship.physics.vehicle import VehicleProfile
 from sitl.plant import Plant
 from sitl.scenarios import Scenario
 

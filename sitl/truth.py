@@ -3,7 +3,7 @@
 :class:`SitlTruth` publishes, at 10 Hz of simulated time, what the autopilot cannot measure, so
 that ground tools can score its estimates (``observer.f_hat`` against ``sitl/disturbance``,
 ``wind_estimate.v_w_hat`` against ``sitl/wind``). Keys are ``airship/<sysid>/sitl/v1/<topic>``;
-encoding and rules are those of :mod:`airship.zenoh_link`. The disturbance is computed from the
+encoding and rules are those of :mod:`airship.io.zenoh_link`. The disturbance is computed from the
 plant's packed environment exactly as :func:`sitl.plant.derivatives_into` applies it.
 """
 
@@ -14,11 +14,11 @@ import time
 
 import numpy as np
 
-from airship import dynamics as D
-from airship import frames
-from airship import state as S
-from airship import zenoh_link as Z
-from airship.zenoh_link import Field, TopicSpec
+from airship.physics import dynamics as D
+from airship.physics import frames
+from airship.physics import state as S
+from airship.io import zenoh_link as Z
+from airship.io.zenoh_link import Field, TopicSpec
 from sitl import environment as E
 from sitl.plant import gust_started
 
@@ -78,7 +78,7 @@ def uncertainty_force(plant) -> np.ndarray:
 class SitlTruth(Z.RatePublisher):
     """Publisher of the SITL's ground truth; call :meth:`publish` after every plant step.
 
-    Parameters as :class:`autopilot.telemetry.Telemetry`; without a session it opens one
+    Parameters as :class:`autopilot.link.telemetry.Telemetry`; without a session it opens one
     listening on ``endpoints(instance)["sitl"]``.
     """
 

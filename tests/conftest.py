@@ -1,4 +1,4 @@
-"""Fixtures: a SITL and an autopilot on free ports with a ground client (gcs_tools.sitl_rig).
+"""Fixtures: a SITL and an autopilot on free ports with a ground client (gcs_tools.rig).
 
 The logs of both processes are copied to ``out/test-logs/<test>/`` when a test fails.
 """
@@ -10,7 +10,7 @@ import shutil
 
 import pytest
 
-from gcs_tools.sitl_rig import SitlRig
+from gcs_tools.rig import SitlRig
 
 KEEP = pathlib.Path(__file__).resolve().parent.parent / "out" / "test-logs"
 

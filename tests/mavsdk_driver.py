@@ -29,7 +29,7 @@ from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.mission_raw import MissionItem as RawItem
 from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
 
-from airship.mission import MissionItem
+from airship.mission.items import MissionItem
 
 DRAIN_S = 10.0  # at most this long for a timed-out MAVSDK call to return after its cancel
 

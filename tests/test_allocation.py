@@ -1,4 +1,4 @@
-"""Tests of autopilot.allocation: active-set WLS and SLS allocation (spec section 9) and thrust
+"""Tests of autopilot.control.allocation: active-set WLS and SLS allocation (spec section 9) and thrust
 recovery (spec section 4, paper eq. 11).
 
 Oracles, in order: closed forms (the unsaturated WLS residual, thrust round trips),
@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 from scipy.optimize import lsq_linear
 
-from airship.constants import DEG
-from airship.vehicle import PAPER_DT
-from autopilot.allocation import (
+from airship.physics.constants import DEG
+from airship.physics.vehicle import PAPER_DT
+from autopilot.control.allocation import (
     ActiveSetAllocator,
     AllocationResult,
     solve_sls,

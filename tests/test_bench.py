@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from gcs_tools import bench
-from gcs_tools.sitl_rig import last_json
+from gcs_tools.studies import bench
+from gcs_tools.rig import last_json
 
 
 def test_last_json_takes_the_stats_line():

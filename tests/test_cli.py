@@ -8,8 +8,8 @@ import sys
 
 import pytest
 
-from airship import vehicle as V
-from airship.trim import TrimRequest, trim
+from airship.physics import vehicle as V
+from airship.analysis.trim import TrimRequest, trim
 
 
 def airship(*args):

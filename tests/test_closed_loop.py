@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from airship import vehicle as V
-from gcs_tools.harness import fly, metrics
+from airship.physics import vehicle as V
+from gcs_tools.sim import fly, metrics
 from sitl.scenarios import get_scenario
 
 
@@ -93,8 +93,8 @@ def test_loss_of_control_is_detected_and_the_run_ends_cleanly():
 
 def _core_in_flight(scenario: str, scale: float, ticks: int):
     """A DO-BSMC2 core and its plant (paper-dt) after ``ticks`` ticks of ``scenario``."""
-    from autopilot.core import AutopilotCore
-    from gcs_tools.harness import measure
+    from autopilot.control.core import AutopilotCore
+    from gcs_tools.sim import measure
     from params import table
     from sitl.plant import Plant
 
@@ -121,9 +121,9 @@ def test_a_gain_change_takes_effect_at_the_next_tick_and_keeps_the_estimates():
 
 @pytest.mark.parametrize("profile", [V.PAPER, V.PAPER_DT], ids=lambda p: p.name)
 def test_the_compiled_tick_keeps_allocator_observer_and_log_consistent(profile):
-    from airship import dynamics as D
-    from autopilot.core import ALLOC_ROWS, AutopilotCore
-    from gcs_tools.harness import measure
+    from airship.physics import dynamics as D
+    from autopilot.control.core import ALLOC_ROWS, AutopilotCore
+    from gcs_tools.sim import measure
     from params import table
     from sitl.plant import Plant
 
@@ -168,7 +168,7 @@ def test_the_compiled_tick_keeps_allocator_observer_and_log_consistent(profile):
 
 
 def test_a_law_or_weight_change_mid_flight_makes_a_new_law_or_allocator():
-    from gcs_tools.harness import measure
+    from gcs_tools.sim import measure
 
     core, plant = _core_in_flight("III", 0.0127, 200)
     law, alloc = core.law, core.alloc

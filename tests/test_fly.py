@@ -19,11 +19,11 @@ import math
 import numpy as np
 import pytest
 
-from airship import vehicle as V
-from autopilot.telemetry import TOPICS as AUTOPILOT_TOPICS
-from gcs_tools.fly import run_fly
-from gcs_tools.harness import fly, metrics
-from gcs_tools.telemetry_tools import flight_arrays, load_record
+from airship.physics import vehicle as V
+from autopilot.link.telemetry import TOPICS as AUTOPILOT_TOPICS
+from gcs_tools.studies.fly import run_fly
+from gcs_tools.sim import fly, metrics
+from gcs_tools.ground.telemetry import flight_arrays, load_record
 from sitl.scenarios import get_scenario
 from sitl.truth import TOPICS as SITL_TOPICS
 

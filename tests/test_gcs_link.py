@@ -8,13 +8,13 @@ import time
 import numpy as np
 import pytest
 
-from airship import frames
-from airship import mavlink as mav
-from airship import vehicle as V
-from autopilot.core import Measurement
-from autopilot.gcs import GcsLink
-from autopilot.vehicle import AUTO, Vehicle
-from gcs_tools.client import GroundClient
+from airship.physics import frames
+from airship.io import mavlink as mav
+from airship.physics import vehicle as V
+from autopilot.control.core import Measurement
+from autopilot.link.gcs import GcsLink
+from autopilot.flight.vehicle import AUTO, Vehicle
+from gcs_tools.ground.client import GroundClient
 from params import table
 
 d = mav.dialect
@@ -128,7 +128,7 @@ def test_stream_rates_can_be_set_before_any_sensor_data(link):
 
 
 def test_auto_with_nothing_left_to_fly_falls_back_to_hold(link):
-    from airship.mission import DO_CHANGE_SPEED, MissionItem, item_at
+    from airship.mission.items import DO_CHANGE_SPEED, MissionItem, item_at
 
     v, gcs, g, pump, _ = link
     pump()  # the station is heard (its heartbeat) and gets what the vehicle says
@@ -146,7 +146,7 @@ def test_auto_with_nothing_left_to_fly_falls_back_to_hold(link):
 
 
 def test_set_current_to_the_item_being_flown_flies_it_afresh(link):
-    from airship.mission import item_at
+    from airship.mission.items import item_at
 
     v, gcs, g, pump, _ = link
     home = mav.Home(0.0, 0.0, 0.0)

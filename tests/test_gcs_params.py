@@ -9,9 +9,9 @@ import time
 
 import pytest
 
-from airship import mavlink as mav
+from airship.io import mavlink as mav
 from params import table
-from gcs_tools.sitl_rig import free_udp_ports as free_ports
+from gcs_tools.rig import free_udp_ports as free_ports
 
 
 class Ground:

@@ -9,9 +9,9 @@ import sys
 import numpy as np
 import pytest
 
-from airship import vehicle as V
-from gcs_tools.harness import fly
-from gcs_tools.sitl_rig import free_udp_ports
+from airship.physics import vehicle as V
+from gcs_tools.sim import fly
+from gcs_tools.rig import free_udp_ports
 from params import table
 from sitl.scenarios import get_scenario
 

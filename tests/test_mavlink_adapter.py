@@ -1,4 +1,4 @@
-"""The pymavlink adapter (airship.mavlink): wire format, float32 rounding, bad input."""
+"""The pymavlink adapter (airship.io.mavlink): wire format, float32 rounding, bad input."""
 
 from __future__ import annotations
 
@@ -9,11 +9,11 @@ import timeit
 import numpy as np
 import pytest
 
-from airship import frames
-from airship import mavlink as M
-from airship.constants import DEG
-from airship.dynamics import A_EL, A_ER, A_MU, A_RB, A_RU, A_TP, A_TS, N_ACT
-from airship.vehicle import PAPER, PHYSICAL, PROFILES
+from airship.physics import frames
+from airship.io import mavlink as M
+from airship.physics.constants import DEG
+from airship.physics.dynamics import A_EL, A_ER, A_MU, A_RB, A_RU, A_TP, A_TS, N_ACT
+from airship.physics.vehicle import PAPER, PHYSICAL, PROFILES
 
 HOME = M.Home(lat_deg=30.5, lon_deg=114.3, alt_m=20000.0)
 
@@ -171,7 +171,7 @@ def test_fast_sensor_path_equals_real_encode_decode_bit_for_bit():
 
 
 def test_sensor_packet_has_exactly_the_measurement_fields():
-    from autopilot.core import Measurement
+    from autopilot.control.core import Measurement
 
     names = [f.name for f in dataclasses.fields(Measurement)]
     assert [f.name for f in dataclasses.fields(M.SensorPacket)] == names

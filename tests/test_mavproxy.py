@@ -7,7 +7,7 @@ import re
 import pytest
 from mavproxy_driver import MavProxy
 
-from airship import mavlink as mav
+from airship.io import mavlink as mav
 from params import table
 
 

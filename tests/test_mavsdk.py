@@ -15,9 +15,9 @@ import time
 
 from mavsdk_driver import Station, from_raw, to_raw, within
 
-from airship import mavlink as mav
-from airship.mission import MissionItem
-from airship.missionfile import helix_mission
+from airship.io import mavlink as mav
+from airship.mission.items import MissionItem
+from airship.mission.wpl import helix_mission
 
 HOME = mav.Home(0.0, 0.0, 0.0)
 FLOATS = ("param1", "param2", "param3", "param4", "z")

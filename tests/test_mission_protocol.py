@@ -1,4 +1,4 @@
-"""The vehicle side of the MAVLink mission protocol (autopilot/mission_protocol.py).
+"""The vehicle side of the MAVLink mission protocol (autopilot/link/missions.py).
 
 The server is driven directly, with a fake clock. Every message in either direction goes
 through real ``mav.Codec`` encode + decode, so what is checked is what would be on the wire.
@@ -14,11 +14,11 @@ from dataclasses import replace
 
 import pytest
 
-from airship import mavlink as mav
-from airship import mission as ms
-from airship.mission import MissionItem
-from autopilot import store
-from autopilot.mission_protocol import MissionServer
+from airship.io import mavlink as mav
+from airship.mission import items as ms
+from airship.mission.items import MissionItem
+from autopilot.link import store
+from autopilot.link.missions import MissionServer
 
 D = mav.dialect
 GCS = (255, 190)       # MAVProxy / pymavlink scripts

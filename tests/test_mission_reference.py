@@ -8,11 +8,11 @@ import time
 import numpy as np
 import pytest
 
-from airship import mavlink as mav
-from airship import mission as msn
-from airship.mavlink import Home
-from airship.trajectory import Helix
-from autopilot.mission_reference import MissionReference
+from airship.io import mavlink as mav
+from airship.mission import items as msn
+from airship.io.mavlink import Home
+from airship.mission.trajectory import Helix
+from autopilot.control.reference import MissionReference
 
 HOME0 = Home(0.0, 0.0, 0.0)
 HOME1 = Home(47.3, 8.5, 512.0)
@@ -181,7 +181,7 @@ def test_the_helix_mission_waypoint_form_flies_the_analytic_helix(ppt, direction
     fillets are the helix itself: joined at its start at speed, the reference is eq. (66) to
     the resolution of the items (degE7, mm) from the first metre (until it brakes for the
     end, which the autopilot replaces with an orbit)."""
-    from airship.missionfile import helix_mission
+    from airship.mission.wpl import helix_mission
 
     h = Helix((40.0, -50.0, -19960.0), 20.0, 1.0, direction * 300.0)
     items = helix_mission(HOME1, turns=4, points_per_turn=ppt, direction=direction)

@@ -9,12 +9,11 @@ import re
 import numpy as np
 import pytest
 
-from airship import mavlink as mav
-from airship import mission as M
-from airship import missionfile as MF
-from airship.trajectory import Helix
-from gcs_tools import mission_cli
-
+from airship.io import mavlink as mav
+from airship.mission import items as M
+from airship.mission import wpl as MF
+from airship.mission.trajectory import Helix
+from gcs_tools.cli import mission as mission_cli
 HOMES = [mav.Home(), mav.Home(47.1, 8.5, 400.25), mav.Home(-33.9, 151.2, 12.3)]
 R_PAPER = 20.0 * 300.0 / (2.0 * math.pi)  # about 955 m
 

@@ -12,9 +12,9 @@ import time
 import pytest
 from mavproxy_driver import MavProxy
 
-from airship import mavlink as mav
-from airship import missionfile as mf
-from airship.mission import MAX_ITEMS, MissionItem
+from airship.io import mavlink as mav
+from airship.mission import wpl as mf
+from airship.mission.items import MAX_ITEMS, MissionItem
 
 d = mav.dialect
 HOME = mav.Home(0.0, 0.0, 0.0)

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from airship import dynamics as D
-from airship import vehicle as V
-from airship.trim import TrimRequest, flight_state, trim
-from autopilot.observers import DisturbanceObserver, WindObserver
+from airship.physics import dynamics as D
+from airship.physics import vehicle as V
+from airship.analysis.trim import TrimRequest, flight_state, trim
+from autopilot.control.observers import DisturbanceObserver, WindObserver
 from params import table
 from sitl.environment import Environment, Gust
 from sitl.plant import Plant
@@ -70,7 +70,7 @@ def test_wind_observer_tracks_a_gust():
         x = plant.x
         va, alpha, beta = plant.air_data()
         ca, sa, cb, sb = np.cos(alpha), np.sin(alpha), np.cos(beta), np.sin(beta)
-        from airship import frames
+        from airship.physics import frames
         r = frames.rotation_matrix(x[3:7])
         v_air_n = r @ (va * np.array([ca * cb, sb, sa * cb]))
         est.append(wobs.update(plant.dt, x[:3].copy(), v_air_n).copy())

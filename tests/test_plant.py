@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from airship import dynamics as D
-from airship import frames
-from airship import state as S
-from airship import vehicle as V
-from airship.constants import DEG, G0
-from airship.state import State
+from airship.physics import dynamics as D
+from airship.physics import frames
+from airship.physics import state as S
+from airship.physics import vehicle as V
+from airship.physics.constants import DEG, G0
+from airship.physics.state import State
 from sitl import environment as E
 from sitl.environment import Environment, Gust, Turbulence
 from sitl.plant import Plant, actuator_step, derivatives
@@ -408,10 +408,9 @@ def test_step_and_sense_equal_the_step_by_step_reference_bit_for_bit():
 
 
 def test_harness_measure_equals_the_reference_measurement_bit_for_bit():
-    from airship import mavlink as M
-    from autopilot.core import Measurement
-    from gcs_tools import harness as H
-
+    from airship.io import mavlink as M
+    from autopilot.control.core import Measurement
+    from gcs_tools import sim as H
     sc, cmds = _fast_path_flight(300)
     plant = Plant(V.PAPER_DT, sc.env, sc.x0, act0=trim_command())
     assert H._M_PLAIN
@@ -435,8 +434,7 @@ def test_harness_measure_equals_the_reference_measurement_bit_for_bit():
 
 def _wire_reference(v):
     """wire_round_trip_measurement of 16 values, or None where it raises."""
-    from airship import mavlink as M
-
+    from airship.io import mavlink as M
     try:
         pkt = M.wire_round_trip_measurement(1, v[0:3], v[3:7], v[7:10], v[10:13], v[13], v[14],
                                             v[15])
@@ -446,8 +444,7 @@ def _wire_reference(v):
 
 
 def test_compiled_sensor_rounding_equals_the_wire_bit_for_bit():
-    from airship import mavlink as M
-
+    from airship.io import mavlink as M
     rng = np.random.default_rng(9)
     big = 2.0**128 - 2.0**103  # rounds to float32 infinity; the next double below does not
     cases = [rng.normal(size=16) * scale for scale in (1e-42, 1e-6, 1.0, 1e6, 1e30) * 100]
@@ -471,8 +468,7 @@ def test_compiled_sensor_rounding_equals_the_wire_bit_for_bit():
 
 
 def test_compiled_actuator_rounding_equals_the_wire_bit_for_bit():
-    from airship import mavlink as M
-
+    from airship.io import mavlink as M
     tx, rx = M.Codec(1, 1), M.Codec(1, 2)
     for profile in (V.PAPER, V.PAPER_DT, V.PHYSICAL):
         scales = M.actuator_scales(profile)
@@ -489,7 +485,7 @@ def test_compiled_actuator_rounding_equals_the_wire_bit_for_bit():
 
 
 def test_harness_reports_a_position_error_with_the_exact_norm():
-    from gcs_tools.harness import fly
+    from gcs_tools.sim import fly
     from sitl.scenarios import Scenario
 
     sc = get_scenario("I", disturbance_scale=0.0)

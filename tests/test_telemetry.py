@@ -18,11 +18,11 @@ import time
 import numpy as np
 import pytest
 
-from airship import vehicle as V
-from airship import zenoh_link as Z
-from autopilot.core import Measurement, TickLog
-from autopilot.telemetry import Telemetry
-from gcs_tools import telemetry_tools as T
+from airship.physics import vehicle as V
+from airship.io import zenoh_link as Z
+from autopilot.control.core import Measurement, TickLog
+from autopilot.link.telemetry import Telemetry
+from gcs_tools.ground import telemetry as T
 from sitl import truth as TR
 from sitl.plant import Plant
 from sitl.scenarios import get_scenario
@@ -35,7 +35,7 @@ ENV = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTH
 # its callback; prints "ready" once connected, its count on SIGTERM.
 SUBSCRIBER = r"""
 import json, os, signal, sys, threading, time
-from airship import zenoh_link as Z
+from airship.io import zenoh_link as Z
 ep, key, nap = sys.argv[1], sys.argv[2], float(sys.argv[3])
 s = Z.open_session(connect=[ep])
 n = [0]
@@ -240,7 +240,7 @@ def test_record_process_gets_every_topic_at_its_rate_and_loads_back(tmp_path):
     sc = get_scenario("II", disturbance_scale=0.0127)
     plant = Plant(V.get_profile("paper-dt"), sc.env, sc.x0)
     out = tmp_path / "flight.jsonl"
-    rec = subprocess.Popen([sys.executable, "-m", "gcs_tools.telemetry_tools", "record",
+    rec = subprocess.Popen([sys.executable, "-m", "gcs_tools.ground.telemetry", "record",
                             str(out), "--instance", str(inst), "--sysid", str(sysid)],
                            cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                            text=True)
@@ -301,7 +301,7 @@ def test_record_process_gets_every_topic_at_its_rate_and_loads_back(tmp_path):
     assert np.all(np.abs(data["sitl/disturbance"]["uncertainty"][:, 0]) > 0)  # scenario II
     assert data["sitl/state"]["p_n"][0, 2] == -20000.0
     # The layout plots and metrics read.
-    from gcs_tools.harness import metrics
+    from gcs_tools.sim import metrics
 
     flight = T.RecordedFlight(out, controller="telemetry")
     a = flight.arrays()
@@ -419,7 +419,7 @@ def test_monitor_once_shows_mode_and_position():
     inst, sysid = 40, 2
     session = Z.open_session(listen=[Z.endpoints(inst)["autopilot"]])
     tel = Telemetry(sysid, session)
-    mon = subprocess.Popen([sys.executable, "-m", "gcs_tools.telemetry_tools", "monitor",
+    mon = subprocess.Popen([sys.executable, "-m", "gcs_tools.ground.telemetry", "monitor",
                             "--instance", str(inst), "--sysid", str(sysid), "--once",
                             "--timeout", "20"], cwd=ROOT, env=ENV, stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, text=True)
@@ -481,7 +481,7 @@ def test_sitl_truth_is_what_the_plant_applies():
     assert np.allclose(got["sitl/state"]["p_n"], plant.x[:3])
     assert np.allclose([got["sitl/actuators"][n] for n in TR.D.ACT_NAMES], plant.act)
     # The lumped disturbance is the plant's nu_dot less the model's (same wind, same act).
-    from airship import dynamics as D
+    from airship.physics import dynamics as D
     from sitl import environment as E
     from sitl.plant import gust_started
 
@@ -511,4 +511,4 @@ def test_bad_arguments_exit_2_naming_the_problem(args, words, capsys):
 def test_telemetry_doc_is_current():
     on_disk = (ROOT / T.DOC).read_text()
     assert on_disk == T.telemetry_md(), (
-        f"{T.DOC} is stale: run python -m gcs_tools.telemetry_tools docs")
+        f"{T.DOC} is stale: run python -m gcs_tools.ground.telemetry docs")

@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from airship import state as S
-from airship import vehicle as V
-from airship.authority import axis_authority, disturbance_forces, largest_scale
-from airship.constants import DEG
-from airship.trim import TrimRequest, flight_state, trim
+from airship.physics import state as S
+from airship.physics import vehicle as V
+from airship.analysis.authority import axis_authority, disturbance_forces, largest_scale
+from airship.physics.constants import DEG
+from airship.analysis.trim import TrimRequest, flight_state, trim
 from sitl.environment import PAPER_DISTURBANCE, Environment
 from sitl.plant import Plant
 
@@ -131,5 +131,5 @@ def test_largest_holdable_scale_is_well_below_one():
 
 
 def test_helix_turn_radius_constant():
-    from airship.authority import HELIX_RADIUS
+    from airship.analysis.authority import HELIX_RADIUS
     assert HELIX_RADIUS == pytest.approx(20.0 * 300.0 / (2 * math.pi))

@@ -7,8 +7,8 @@ import signal
 import struct
 import time
 
-from airship import mavlink as mav
-from gcs_tools.client import GroundClient
+from airship.io import mavlink as mav
+from gcs_tools.ground.client import GroundClient
 
 d = mav.dialect
 

@@ -6,13 +6,13 @@ import math
 
 import numpy as np
 
-from airship import frames
-from airship import mavlink as mav
-from airship import missionfile as mf
-from airship import vehicle as V
-from airship.mission import item_at
-from autopilot.core import Measurement
-from autopilot.vehicle import AUTO, HOLD, MANUAL, Vehicle
+from airship.physics import frames
+from airship.io import mavlink as mav
+from airship.mission import wpl as mf
+from airship.physics import vehicle as V
+from airship.mission.items import item_at
+from autopilot.control.core import Measurement
+from autopilot.flight.vehicle import AUTO, HOLD, MANUAL, Vehicle
 from params import table
 
 HOME = mav.Home(0.0, 0.0, 0.0)
@@ -98,7 +98,7 @@ def test_the_loiter_form_ends_on_its_own_circle():
 
 
 def test_mode_names_and_numbers_are_blimps():
-    from autopilot.vehicle import MODES
+    from autopilot.flight.vehicle import MODES
 
     assert MODES == {0: "LAND", 1: "MANUAL", 2: "VELOCITY", 3: "LOITER", 4: "RTL", 5: "AUTO",
                      6: "HOLD"}

@@ -1,2 +1,2 @@
-"""Control laws: attitude (BS, SMC, BSMC1, BSMC2; paper section 3.2) and velocity (CLF,
-section 3.3)."""
+"""The flight-control core: guidance, reference, observers, attitude laws, velocity loop,
+allocation and the tick that composes them. Pure: no I/O, no clock, no randomness."""

@@ -24,7 +24,7 @@ import math
 import numpy as np
 from numba import njit
 
-from autopilot.guidance import wrap, wrap_jit
+from autopilot.control.guidance import wrap, wrap_jit
 
 # Law numbers of the compiled kernel.
 _BS, _SMC, _BSMC1, _BSMC2 = 0, 1, 2, 3

@@ -1,0 +1,2 @@
+"""Missions: the item type and its checks (``items``), QGC WPL 110 files (``wpl``), reference
+trajectories (``trajectory``). Pure: no sockets, no clock."""

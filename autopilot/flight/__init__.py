@@ -1,0 +1,1 @@
+"""The vehicle around the control core: modes, arming, failsafe and the scheduler."""

@@ -1,0 +1,292 @@
+"""The autopilot's main loop: the HIL link to the SITL, a fixed-rate scheduler, the GCS link.
+
+Tasks and their rates (parameters, Hz of simulated time):
+
+- **control** (SCHED_CTRL_HZ): guidance, observers, attitude and velocity laws and allocation,
+  one :meth:`Vehicle.step`; between ticks the last command is held (zero-order hold);
+- **telemetry** (SCHED_TELEM_HZ): Zenoh topics, decimated by the publisher;
+- **ground station**: streams on the wall clock (``autopilot.link.gcs``), polled after every tick
+  and whenever the loop waits.
+
+Two clocks:
+
+- **lockstep** (default): each sensor datagram from the SITL is one scheduler step at the
+  packet's time; the answer is HIL_ACTUATOR_CONTROLS echoing that time, with the control
+  period in channel 15 so that the SITL comes back when the next tick is due. A repeated datagram
+  (the SITL resends when an answer is lost, and while it holds the initial state until the
+  vehicle arms) gets the same answer without ticking twice, unless the vehicle armed since.
+- **real time** (``realtime=True``): the control task runs on the monotonic clock at
+  SCHED_CTRL_HZ times ``speedup`` with the latest measurement (a tick without a new
+  measurement holds the command); the scheduler keeps jitter (start against schedule) and
+  overrun statistics.
+
+The SITL link is watched on the wall clock: quiet for FS_TIMEOUT s, the vehicle enters its
+failsafe (STATUSTEXT, HEARTBEAT state CRITICAL); the next sensor packet ends it.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import socket
+import time
+from collections import deque
+
+import numpy as np
+
+from airship.io import mavlink as mav
+from autopilot.control.core import Measurement
+from autopilot.flight.vehicle import MODES, Vehicle
+
+
+SPIN_S = float(os.environ.get("AIRSHIP_SPIN_S", "0.002"))  # s polled before sleeping
+
+
+def _spin_ready(sock, seconds: float) -> bool:
+    """True as soon as ``sock`` is readable, polling for at most ``seconds`` without sleep."""
+    end = time.perf_counter() + seconds
+    while True:
+        if select.select([sock], [], [], 0)[0]:
+            return True
+        if time.perf_counter() > end:
+            return False
+
+
+class LoopStats:
+    """Cycle time of the control task and, in real time, the start jitter, in microseconds,
+    since the vehicle last armed (the counters of ticks, holds and repeats since the start)."""
+
+    def __init__(self, keep: int = 20000):
+        self.cycle_us: deque = deque(maxlen=keep)
+        self.jitter_us: deque = deque(maxlen=keep)
+        self.ticks = 0
+        self.holds = 0
+        self.repeats = 0
+        self.overruns = 0
+
+    @staticmethod
+    def _pct(values, q) -> float:
+        return float(np.percentile(np.fromiter(values, float), q)) if values else 0.0
+
+    def summary(self) -> dict:
+        out = {"ticks": self.ticks, "holds": self.holds, "repeats": self.repeats,
+               "overruns": self.overruns,
+               "cycle_us_p50": self._pct(self.cycle_us, 50),
+               "cycle_us_p99": self._pct(self.cycle_us, 99),
+               "cycle_us_max": max(self.cycle_us, default=0.0)}
+        if self.jitter_us:
+            out.update(jitter_us_p50=self._pct(self.jitter_us, 50),
+                       jitter_us_p99=self._pct(self.jitter_us, 99),
+                       jitter_us_max=max(self.jitter_us))
+        return out
+
+
+def _measurement(pkt) -> Measurement:
+    return Measurement(**pkt.as_dict())
+
+
+class Autopilot:
+    """The loop's state: vehicle, links, scheduler. :meth:`run` until the SITL stays away."""
+
+    def __init__(self, vehicle: Vehicle, gcs, hil_port: int, sitl_port: int,
+                 telemetry=None, realtime: bool = False, speedup: float = 1.0):
+        self.vehicle = vehicle
+        self.gcs = gcs
+        self.telemetry = telemetry
+        self.realtime = realtime
+        self.speedup = speedup
+        self.codec = mav.Codec(src_system=1, src_component=1)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", hil_port))
+        self.sock.setblocking(False)
+        self.peer = ("127.0.0.1", sitl_port)
+        self.stats = LoopStats()
+        self.last_tu: int | None = None
+        self.last_armed = False
+        self.last_reply = b""
+        self.next_ctrl = -1.0
+        self.last_packet_wall: float | None = None
+        self.latest: Measurement | None = None
+        self.fresh = False
+        self.stop = False
+        self._status_sent = None
+
+    def close(self) -> None:
+        self.sock.close()
+
+    # -- one scheduler step ------------------------------------------------------------------
+    def _control(self, m: Measurement) -> np.ndarray:
+        """The control task at measurement ``m``: tick when due, else hold."""
+        v = self.vehicle
+        rate = v.params["SCHED_CTRL_HZ"]
+        if self.realtime or m.t >= self.next_ctrl - 1e-6 or v.armed != self.last_armed:
+            c0 = time.perf_counter()
+            cmd = v.step(m)
+            if v.armed and not self.last_armed:
+                # Timing statistics describe the flight: afresh at arming.
+                self.stats.cycle_us.clear()
+                self.stats.jitter_us.clear()
+                self.stats.overruns = 0
+            self.stats.cycle_us.append((time.perf_counter() - c0) * 1e6)
+            self.stats.ticks += 1
+            self.next_ctrl = m.t + 1.0 / rate
+            if self.gcs is not None:
+                self.gcs.load = self.stats.cycle_us[-1] * 1e-6 * rate * (
+                    self.speedup if self.realtime else 1.0)
+        else:
+            v.last_m = m
+            cmd = v.cmd
+            self.stats.holds += 1
+        if self.telemetry is not None:  # topics without a controller tick (disarmed) wait
+            self.telemetry.publish(m.t, m, v.last if v.core is not None else None,
+                                   self.status(), self.stats_for_telemetry())
+        return cmd
+
+    def status(self) -> dict:
+        v = self.vehicle
+        return {"mode": MODES[v.mode], "armed": v.armed, "failsafe": v.failsafe,
+                "mission_current": v.mission_current, "mission_count": len(v.mission)}
+
+    def stats_for_telemetry(self) -> dict:
+        s = self.stats
+        last = s.cycle_us[-1] if s.cycle_us else 0.0
+        return {"ticks": s.ticks, "holds": s.holds, "overruns": s.overruns, "cycle_us": last,
+                "jitter_us": s.jitter_us[-1] if s.jitter_us else 0.0}
+
+    def _reply(self, tu: int, cmd) -> None:
+        period_us = int(round(1e6 / self.vehicle.params["SCHED_CTRL_HZ"]))
+        self.last_reply = self.codec.encode(mav.encode_actuators(
+            tu, np.asarray(cmd), self.vehicle.profile, lockstep=not self.realtime,
+            armed=self.vehicle.armed, period_us=period_us))
+        self.last_tu, self.last_armed = tu, self.vehicle.armed
+        try:
+            self.sock.sendto(self.last_reply, self.peer)
+        except OSError:
+            pass
+
+    def _receive(self, now_wall: float) -> None:
+        """Every sensor datagram waiting; in lockstep each new one is a scheduler step."""
+        while True:
+            try:
+                data, _ = self.sock.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return
+            pkt = mav.decode_sensors(self.codec.decode(data))
+            if pkt is None:
+                continue
+            self._link_alive(now_wall)
+            tu = mav.usec(pkt.t)
+            if self.realtime:
+                self.latest, self.fresh = _measurement(pkt), True
+                continue
+            if tu == self.last_tu and self.vehicle.armed == self.last_armed:
+                self.stats.repeats += 1
+                try:
+                    self.sock.sendto(self.last_reply, self.peer)
+                except OSError:
+                    pass
+                continue
+            m = _measurement(pkt)
+            if self.last_tu is not None and tu < self.last_tu:
+                self._time_went_back(m)
+            self._reply(tu, self._control(m))
+            if self.gcs is not None:
+                self.gcs.poll(m.t)
+
+    def _publish_status(self) -> None:
+        """Telemetry's status topic when the status changed outside a control tick."""
+        v = self.vehicle
+        if self.telemetry is None:
+            return
+        status = self.status()
+        if status != self._status_sent:
+            self._status_sent = status
+            t = v.last_m.t if v.last_m is not None else 0.0
+            self.telemetry.publish(t, None, None, status, self.stats_for_telemetry())
+
+    def _time_went_back(self, m: Measurement) -> None:
+        """A new simulation (a restarted SITL): a new flight, which starts disarmed."""
+        v = self.vehicle
+        self.next_ctrl = -1.0
+        self.last_tu = None
+        if v.armed:
+            v.disarm()
+        v.core = None
+        v.events.append((mav.MAV_SEVERITY_WARNING,
+                         f"SITL time went back to {m.t:.2f} s: a new simulation, disarmed"))
+
+    def _link_alive(self, now_wall: float) -> None:
+        v = self.vehicle
+        if v.failsafe and self.last_packet_wall is not None:
+            v.set_failsafe(False, f"SITL link back after {now_wall - self.last_packet_wall:.1f}"
+                                  " s: failsafe cleared")
+        self.last_packet_wall = now_wall
+
+    def _watch_link(self, now_wall: float) -> None:
+        v = self.vehicle
+        if self.last_packet_wall is None or v.failsafe:
+            return
+        quiet = now_wall - self.last_packet_wall
+        if quiet > v.params["FS_TIMEOUT"]:
+            v.set_failsafe(True, f"Failsafe: no data from the SITL for {quiet:.1f} s")
+            self._publish_status()
+
+    # -- the loop ----------------------------------------------------------------------------
+    def run(self, idle_timeout: float | None = None, max_ticks: int | None = None) -> dict:
+        """Serve until the SITL has been quiet ``idle_timeout`` s (None: until :attr:`stop`)."""
+        start = time.monotonic()
+        period = None
+        next_tick = None
+        waits = [self.sock] + ([self.gcs] if self.gcs is not None else [])
+        while not self.stop and (max_ticks is None or self.stats.ticks < max_ticks):
+            now = time.monotonic()
+            if self.realtime:
+                period = 1.0 / (self.vehicle.params["SCHED_CTRL_HZ"] * self.speedup)
+                if next_tick is None:
+                    next_tick = now + period
+                timeout = max(0.0, min(0.02, next_tick - now))
+            else:
+                timeout = 0.02
+                if self.last_tu is not None and _spin_ready(self.sock, SPIN_S):
+                    # The next sensor datagram usually follows within the SITL's step: poll
+                    # for it rather than sleep (waking from sleep costs more than the step).
+                    self._receive(time.monotonic())
+                    if self.gcs is not None:
+                        self.gcs.poll()
+                    continue
+            try:
+                ready, _, _ = select.select(waits, [], [], timeout)
+            except InterruptedError:
+                continue
+            now = time.monotonic()
+            if self.sock in ready:
+                self._receive(now)
+            if self.realtime and now >= next_tick:
+                self._realtime_tick(now, next_tick, period)
+                next_tick += period
+                late = time.monotonic() - next_tick
+                if late > 0.0:  # the tick ran into the next one's slot: an overrun
+                    self.stats.overruns += 1
+                    if late > period:  # more than a whole period behind: skip ahead
+                        next_tick = time.monotonic() + period
+            if self.gcs is not None:
+                self.gcs.poll()
+                self._publish_status()  # a mode or arming change from the ground, at once
+            self._watch_link(now)
+            quiet_since = self.last_packet_wall if self.last_packet_wall is not None else start
+            if idle_timeout is not None and now - quiet_since > idle_timeout:
+                break
+        return {**self.stats.summary(), **self.codec.stats()}
+
+    def _realtime_tick(self, now: float, scheduled: float, period: float) -> None:
+        self.stats.jitter_us.append((now - scheduled) * 1e6)
+        if self.latest is None:
+            return
+        if not self.fresh:
+            self.stats.holds += 1
+            return
+        self.fresh = False
+        m = self.latest
+        self._reply(mav.usec(m.t), self._control(m))

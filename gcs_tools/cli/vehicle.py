@@ -1,0 +1,247 @@
+"""``airship param|arm|disarm|mode`` and ``airship mission upload|download|clear``.
+
+Each talks MAVLink to a running autopilot through :class:`gcs_tools.ground.client.GroundClient` (to
+127.0.0.1:14555 plus 10 per instance, or ``--port``), so it works beside MAVProxy or
+QGroundControl. Exit codes: 0 done, 1 the vehicle refused or did not answer (the reason is
+printed), 2 bad arguments.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from airship.io import mavlink as mav
+d = mav.dialect
+
+
+def _link_args(p) -> None:
+    p.add_argument("--instance", type=int, default=0, help="autopilot instance N (default 0)")
+    p.add_argument("--port", type=int, default=None,
+                   help="the autopilot's listening UDP port (default 14555 + 10 N)")
+    p.add_argument("--timeout", type=float, default=10.0, help="seconds to wait (default 10)")
+
+
+def _client(args):
+    from gcs_tools.ground.client import GroundClient
+
+    if args.instance < 0:
+        raise SystemExit(_fail(f"instance must be >= 0, got {args.instance}", 2))
+    g = GroundClient(instance=args.instance, port=args.port)
+    g.wait_heartbeat(args.timeout)
+    return g
+
+
+def _fail(text: str, code: int = 1) -> int:
+    print(f"airship: {text}", file=sys.stderr)
+    return code
+
+
+def _run(fn):
+    """Run a tool body, turning a silent vehicle into exit code 1 with the reason."""
+    from gcs_tools.ground.client import Timeout
+
+    def wrapped(args) -> int:
+        try:
+            return fn(args)
+        except Timeout as exc:
+            return _fail(str(exc))
+        except OSError as exc:
+            return _fail(f"network: {exc}")
+
+    return wrapped
+
+
+def add_parsers(sub, mission_sub=None) -> None:
+    """Register the tools on the top-level subparsers (and ``mission``'s, when given)."""
+    p = sub.add_parser("param", help="list, get, set, load or save the autopilot's parameters")
+    psub = p.add_subparsers(dest="param_command", required=True, metavar="SUBCOMMAND")
+    q = psub.add_parser("list", help="every parameter as NAME VALUE")
+    _link_args(q)
+    q.set_defaults(func=_run(cmd_param_list))
+    q = psub.add_parser("get", help="one parameter's value")
+    q.add_argument("name")
+    _link_args(q)
+    q.set_defaults(func=_run(cmd_param_get))
+    q = psub.add_parser("set", help="set one parameter (PARAM_SET; the value in force is echoed)")
+    q.add_argument("name")
+    q.add_argument("value")
+    _link_args(q)
+    q.set_defaults(func=_run(cmd_param_set))
+    q = psub.add_parser("load", help="set every parameter of a NAME VALUE file (.parm)")
+    q.add_argument("file")
+    _link_args(q)
+    q.set_defaults(func=_run(cmd_param_load))
+    q = psub.add_parser("save", help="write every parameter to a NAME VALUE file")
+    q.add_argument("file")
+    _link_args(q)
+    q.set_defaults(func=_run(cmd_param_save))
+
+    for name, on in (("arm", True), ("disarm", False)):
+        q = sub.add_parser(name, help=f"{name} the vehicle (COMMAND_LONG ARM_DISARM)")
+        _link_args(q)
+        q.set_defaults(func=_run(lambda a, on=on: cmd_arm(a, on)))
+    q = sub.add_parser("mode", help="switch flight mode (MANUAL, HOLD, AUTO)")
+    q.add_argument("name")
+    _link_args(q)
+    q.set_defaults(func=_run(cmd_mode))
+
+    if mission_sub is not None:
+        q = mission_sub.add_parser("upload", help="upload a QGC WPL 110 file")
+        q.add_argument("file")
+        _link_args(q)
+        q.set_defaults(func=_run(cmd_mission_upload))
+        q = mission_sub.add_parser("download", help="download the mission to a WPL file")
+        q.add_argument("file")
+        _link_args(q)
+        q.set_defaults(func=_run(cmd_mission_download))
+        q = mission_sub.add_parser("clear", help="clear the mission")
+        _link_args(q)
+        q.set_defaults(func=_run(cmd_mission_clear))
+
+
+def _format(value: float) -> str:
+    return f"{value:.9g}" if value != int(value) or abs(value) >= 1e15 else f"{int(value)}"
+
+
+def cmd_param_list(args) -> int:
+    with _client(args) as g:
+        for name, value in g.param_list(args.timeout).items():
+            print(f"{name:<16} {_format(value)}")
+    return 0
+
+
+def cmd_param_get(args) -> int:
+    with _client(args) as g:
+        print(f"{args.name} {_format(g.param_get(args.name.upper(), args.timeout))}")
+    return 0
+
+
+def _set(g, name: str, value: float, timeout: float) -> str:
+    got, why = g.param_set(name, value, timeout)
+    if why:
+        return why
+    print(f"{name} {_format(got)}")
+    return ""
+
+
+def cmd_param_set(args) -> int:
+    from params import table
+
+    name = args.name.upper()
+    try:
+        value = float(args.value)
+    except ValueError:
+        return _fail(f"value must be a number, got {args.value!r}", 2)
+    if name not in table.BY_NAME:
+        return _fail(f"unknown parameter {name!r}", 2)
+    with _client(args) as g:
+        why = _set(g, name, value, args.timeout)
+    return _fail(why) if why else 0
+
+
+def cmd_param_load(args) -> int:
+    from params import table
+
+    try:
+        with open(args.file) as f:
+            values = table.parse_parm(f.read())
+    except OSError as exc:
+        return _fail(f"cannot read {args.file}: {exc.strerror}", 2)
+    except ValueError as exc:
+        return _fail(f"{args.file}: {exc}", 2)
+    refused = []
+    with _client(args) as g:
+        for name, value in values.items():
+            why = _set(g, name, float(value), args.timeout)
+            if why:
+                refused.append(why)
+    print(f"loaded {len(values) - len(refused)} of {len(values)} parameters from {args.file}")
+    return _fail("; ".join(refused)) if refused else 0
+
+
+def cmd_param_save(args) -> int:
+    with _client(args) as g:
+        values = g.param_list(args.timeout)
+    lines = [f"{name} {_format(value)}" for name, value in values.items()]
+    try:
+        with open(args.file, "w") as f:
+            f.write("\n".join(lines) + "\n")
+    except OSError as exc:
+        return _fail(f"cannot write {args.file}: {exc.strerror}", 2)
+    print(f"saved {len(values)} parameters to {args.file}")
+    return 0
+
+
+RESULTS = {v: k.removeprefix("MAV_RESULT_") for k, v in vars(d).items()
+           if k.startswith("MAV_RESULT_") and isinstance(v, int)}
+
+
+def _ack(g, ack, what: str) -> int:
+    if ack.result == d.MAV_RESULT_ACCEPTED:
+        print(f"{what}: accepted")
+        return 0
+    g._pump(0.2)
+    why = g.texts[-1] if g.texts else ""
+    return _fail(f"{what}: {RESULTS.get(ack.result, ack.result)} {why}".rstrip())
+
+
+def cmd_arm(args, on: bool) -> int:
+    with _client(args) as g:
+        return _ack(g, g.arm(on), "arm" if on else "disarm")
+
+
+def cmd_mode(args) -> int:
+    from autopilot.link.gcs import mode_number
+
+    try:
+        num = mode_number(args.name)
+    except ValueError as exc:
+        return _fail(str(exc), 2)
+    with _client(args) as g:
+        return _ack(g, g.set_mode(num), f"mode {args.name.upper()}")
+
+
+MISSION_RESULTS = {v: k.removeprefix("MAV_MISSION_") for k, v in vars(d).items()
+                   if k.startswith("MAV_MISSION_") and isinstance(v, int)
+                   and not k.startswith("MAV_MISSION_TYPE")}
+
+
+def cmd_mission_upload(args) -> int:
+    from airship.mission.wpl import load_wpl
+
+    try:
+        items = load_wpl(args.file)
+    except (OSError, ValueError) as exc:
+        return _fail(str(exc), 2)
+    with _client(args) as g:
+        n = len(g.texts)
+        result = g.mission_upload(items, args.timeout)
+        g._pump(0.2)
+    if result != d.MAV_MISSION_ACCEPTED:
+        why = "; ".join(g.texts[n:])
+        return _fail(f"upload refused: {MISSION_RESULTS.get(result, result)} {why}".rstrip())
+    print(f"uploaded {len(items)} items from {args.file}")
+    return 0
+
+
+def cmd_mission_download(args) -> int:
+    from airship.mission.wpl import save_wpl
+
+    with _client(args) as g:
+        items = g.mission_download(args.timeout)
+    try:
+        save_wpl(args.file, items)
+    except OSError as exc:
+        return _fail(f"cannot write {args.file}: {exc.strerror}", 2)
+    print(f"downloaded {len(items)} items to {args.file}")
+    return 0
+
+
+def cmd_mission_clear(args) -> int:
+    with _client(args) as g:
+        result = g.mission_clear(args.timeout)
+    if result != d.MAV_MISSION_ACCEPTED:
+        return _fail(f"clear refused: {MISSION_RESULTS.get(result, result)}")
+    print("mission cleared")
+    return 0
+

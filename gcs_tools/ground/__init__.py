@@ -1,0 +1,1 @@
+"""Ground I/O: the MAVLink ground client and the Zenoh telemetry tools."""

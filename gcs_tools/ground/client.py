@@ -1,0 +1,249 @@
+"""A ground client over UDP: what a pymavlink script does, for the ``airship`` tools and tests.
+
+It speaks to the autopilot's listening port (127.0.0.1:14555 plus 10 per instance) from a port
+of its own, so it runs beside MAVProxy or QGroundControl on 14550. Every wait can be counted
+in simulated time: :attr:`sim_time` follows the ``time_boot_ms`` of the vehicle's messages.
+"""
+
+from __future__ import annotations
+
+import socket
+import struct
+import time
+
+from airship.io import mavlink as mav
+from airship.mission.items import MissionItem
+
+d = mav.dialect
+GCS_LISTEN_PORT = 14555
+
+
+class Timeout(RuntimeError):
+    """The vehicle did not answer in time."""
+
+
+class GroundClient:
+    """One ground station (system 255, component 190 by default)."""
+
+    def __init__(self, instance: int = 0, port: int | None = None, sysid: int = 255,
+                 compid: int = 190, bind_port: int = 0):
+        self.codec = mav.Codec(src_system=sysid, src_component=compid)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", bind_port))
+        self.vehicle = ("127.0.0.1", port or GCS_LISTEN_PORT + 10 * instance)
+        self.sim_time = 0.0
+        self.heartbeat = None
+        self.texts: list[str] = []
+        self._chunks: dict[int, dict[int, str]] = {}
+        self.received: list = []   # everything, when :attr:`keep` is on
+        self.keep = False
+        self.reached: list[int] = []  # MISSION_ITEM_REACHED seqs, in arrival order
+        self._last_beat = -1e9
+        self.tlog = None  # a binary file: every message as a .tlog (8-byte us time + packet)
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # -- wire --------------------------------------------------------------------------------
+    def send(self, msg) -> None:
+        self.sock.sendto(self.codec.encode(msg), self.vehicle)
+
+    def _beat(self) -> None:
+        """A ground station's HEARTBEAT, at most once a second: the vehicle keeps streaming
+        to stations it hears from (as MAVProxy and QGroundControl do)."""
+        now = time.monotonic()
+        if now - self._last_beat >= 1.0:
+            self._last_beat = now
+            try:
+                self.send(d.MAVLink_heartbeat_message(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID,
+                                                      0, 0, 0, 3))
+            except OSError:
+                pass
+
+    def _pump(self, timeout: float) -> list:
+        self._beat()
+        self.sock.settimeout(max(1e-3, timeout))
+        try:
+            data, _ = self.sock.recvfrom(65536)
+        except (socket.timeout, BlockingIOError):
+            return []
+        except OSError:  # ICMP: nobody at the vehicle's port yet
+            time.sleep(min(timeout, 0.05))
+            return []
+        msgs = self.codec.decode(data)
+        if self.tlog is not None:
+            stamp = struct.pack(">Q", int(time.time() * 1e6))
+            for m in msgs:
+                self.tlog.write(stamp + bytes(m.get_msgbuf()))
+        for m in msgs:
+            tb = getattr(m, "time_boot_ms", None)
+            if tb is not None and m.get_srcSystem() == 1:
+                self.sim_time = max(self.sim_time, tb * 1e-3)
+            kind = m.get_type()
+            if kind == "HEARTBEAT" and m.get_srcComponent() == 1:
+                self.heartbeat = m
+            elif kind == "STATUSTEXT":
+                self._text(m)
+            elif kind == "MISSION_ITEM_REACHED":
+                self.reached.append(m.seq)
+        if self.keep:
+            self.received.extend(msgs)
+        return msgs
+
+    def wait(self, kind: str, cond=None, timeout: float = 5.0, sim_timeout: float | None = None,
+             poke=None):
+        """The first message of type ``kind`` (satisfying ``cond``) within ``timeout`` wall s
+        (or ``sim_timeout`` simulated s); ``poke`` is called every 0.5 s until then (a request
+        to resend). Raises :class:`Timeout`."""
+        end = time.monotonic() + timeout
+        sim_end = None if sim_timeout is None else self.sim_time + sim_timeout
+        next_poke = 0.0
+        while True:
+            now = time.monotonic()
+            if poke is not None and now >= next_poke:
+                poke()
+                next_poke = now + 0.5
+            for m in self._pump(min(0.1, max(0.0, end - now))):
+                if m.get_type() == kind and (cond is None or cond(m)):
+                    return m
+            if sim_end is not None:
+                if self.sim_time >= sim_end:
+                    raise Timeout(f"no {kind} within {sim_timeout:g} s of simulated time")
+                if time.monotonic() > end:
+                    raise Timeout(f"no {kind} within {timeout:g} s (simulated "
+                                  f"{self.sim_time:.1f} s)")
+            elif time.monotonic() > end:
+                raise Timeout(f"no {kind} from the vehicle within {timeout:g} s")
+
+    def wait_heartbeat(self, timeout: float = 20.0):
+        """Connect: poke the vehicle until its heartbeat arrives."""
+        return self.wait("HEARTBEAT", lambda m: m.get_srcComponent() == 1, timeout,
+                         poke=lambda: self.send(d.MAVLink_heartbeat_message(
+                             d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)))
+
+    def wait_sim_time(self, t: float, timeout: float = 120.0) -> float:
+        """Until the vehicle's clock reads ``t`` s (the flight goes on meanwhile)."""
+        end = time.monotonic() + timeout
+        while self.sim_time < t:
+            if time.monotonic() > end:
+                raise Timeout(f"simulated time stuck at {self.sim_time:.2f} s (< {t:g} s)")
+            self._pump(0.1)
+        return self.sim_time
+
+    def _text(self, m) -> None:
+        """Reassemble MAVLink 2 chunked STATUSTEXT (same id; a short chunk ends it)."""
+        text = m.text if isinstance(m.text, str) else m.text.decode("ascii", "replace")
+        text = text.split("\x00", 1)[0]
+        if not m.id:
+            self.texts.append(text)
+            return
+        self._chunks.setdefault(m.id, {})[m.chunk_seq] = text
+        if len(text) < mav.STATUSTEXT_LEN:
+            parts = self._chunks.pop(m.id)
+            self.texts.append("".join(parts[k] for k in sorted(parts)))
+
+    # -- parameters --------------------------------------------------------------------------
+    def param_list(self, timeout: float = 10.0) -> dict[str, float]:
+        """Every parameter (name -> value), re-asking for missing indices."""
+        got: dict[int, object] = {}
+        count = None
+        self.send(d.MAVLink_param_request_list_message(1, 1))
+        end = time.monotonic() + timeout
+        last = time.monotonic()
+        while time.monotonic() < end:
+            for m in self._pump(0.1):
+                if m.get_type() == "PARAM_VALUE":
+                    got[m.param_index] = m
+                    count = m.param_count
+                    last = time.monotonic()
+            if count is not None and len(got) >= count:
+                break
+            if count is not None and time.monotonic() - last > 0.5:
+                for i in sorted(set(range(count)) - set(got))[:20]:
+                    self.send(d.MAVLink_param_request_read_message(1, 1, b"", i))
+                last = time.monotonic()
+        if count is None or len(got) < count:
+            raise Timeout(f"parameter list incomplete: {len(got)} of {count}")
+        return {m.param_id: m.param_value for _, m in sorted(got.items())}
+
+    def param_get(self, name: str, timeout: float = 3.0) -> float:
+        m = self.wait("PARAM_VALUE", lambda m: m.param_id == name, timeout,
+                      poke=lambda: self.send(d.MAVLink_param_request_read_message(
+                          1, 1, name.encode(), -1)))
+        return m.param_value
+
+    def param_set(self, name: str, value: float, timeout: float = 3.0) -> tuple[float, str]:
+        """``(value in force, refusal text or '')``; the vehicle echoes every set."""
+        n_texts = len(self.texts)
+        m = self.wait("PARAM_VALUE", lambda m: m.param_id == name, timeout,
+                      poke=lambda: self.send(d.MAVLink_param_set_message(
+                          1, 1, name.encode(), float(value), d.MAV_PARAM_TYPE_REAL32)))
+        self._pump(0.05)
+        refusals = [t for t in self.texts[n_texts:] if "refused" in t and name in t]
+        want = struct.unpack("<f", struct.pack("<f", float(value)))[0]  # PARAM_VALUE: float32
+        ok = m.param_value == want
+        return m.param_value, ("" if ok and not refusals else
+                               (refusals[-1] if refusals else "value not taken"))
+
+    # -- commands ----------------------------------------------------------------------------
+    def command(self, cmd: int, *params: float, timeout: float = 3.0):
+        """COMMAND_LONG, retried until its COMMAND_ACK; returns the ack."""
+        p = list(params) + [0.0] * (7 - len(params))
+        tries = [0]
+
+        def send():
+            self.send(d.MAVLink_command_long_message(1, 1, cmd, min(tries[0], 255), *p))
+            tries[0] += 1
+
+        return self.wait("COMMAND_ACK", lambda m: m.command == cmd, timeout, poke=send)
+
+    def arm(self, on: bool = True):
+        return self.command(d.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if on else 0.0)
+
+    def set_mode(self, mode: int):
+        return self.command(d.MAV_CMD_DO_SET_MODE, float(d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
+                            float(mode))
+
+    # -- missions ----------------------------------------------------------------------------
+    def mission_upload(self, items: list[MissionItem], timeout: float = 10.0) -> int:
+        """Upload ``items``; the MISSION_ACK type (MAV_MISSION_ACCEPTED = 0 on success)."""
+        self.send(d.MAVLink_mission_count_message(1, 1, len(items), 0))
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            for m in self._pump(0.2):
+                kind = m.get_type()
+                if kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST") and \
+                        0 <= m.seq < len(items):
+                    it = items[m.seq]
+                    self.send(d.MAVLink_mission_item_int_message(
+                        1, 1, m.seq, it.frame, it.command, 1 if m.seq == 0 else 0,
+                        it.autocontinue, it.param1, it.param2, it.param3, it.param4, it.x, it.y,
+                        it.z, 0))
+                elif kind == "MISSION_ACK" and m.target_system in (0, self.codec.src_system):
+                    return m.type
+        raise Timeout("mission upload: no MISSION_ACK")
+
+    def mission_download(self, timeout: float = 10.0) -> list[MissionItem]:
+        count = self.wait("MISSION_COUNT", None, timeout,
+                          poke=lambda: self.send(d.MAVLink_mission_request_list_message(
+                              1, 1, 0))).count
+        items = []
+        for seq in range(count):
+            m = self.wait("MISSION_ITEM_INT", lambda m, s=seq: m.seq == s, timeout,
+                          poke=lambda s=seq: self.send(d.MAVLink_mission_request_int_message(
+                              1, 1, s, 0)))
+            items.append(MissionItem(m.command, m.frame, m.param1, m.param2, m.param3,
+                                     m.param4, m.x, m.y, m.z, m.autocontinue))
+        self.send(d.MAVLink_mission_ack_message(1, 1, d.MAV_MISSION_ACCEPTED, 0))
+        return items
+
+    def mission_clear(self, timeout: float = 5.0) -> int:
+        return self.wait("MISSION_ACK", None, timeout,
+                         poke=lambda: self.send(d.MAVLink_mission_clear_all_message(
+                             1, 1, 0))).type
