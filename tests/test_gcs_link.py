@@ -10,6 +10,7 @@ import pytest
 
 from airship.physics import frames
 from airship.io import mavlink as mav
+from airship.mission import geodesy as geo
 from airship.physics import vehicle as V
 from autopilot.control.core import Measurement
 from autopilot.link.gcs import GcsLink
@@ -132,7 +133,7 @@ def test_auto_with_nothing_left_to_fly_falls_back_to_hold(link):
 
     v, gcs, g, pump, _ = link
     pump()  # the station is heard (its heartbeat) and gets what the vehicle says
-    home = mav.Home(0.0, 0.0, 0.0)
+    home = geo.Home(0.0, 0.0, 0.0)
     v.set_mission([item_at([0.0, 0.0, -20000.0], home),
                    MissionItem(command=DO_CHANGE_SPEED, frame=2, param1=1, param2=15, param3=-1)])
     m = cruising()
@@ -149,7 +150,7 @@ def test_set_current_to_the_item_being_flown_flies_it_afresh(link):
     from airship.mission.items import item_at
 
     v, gcs, g, pump, _ = link
-    home = mav.Home(0.0, 0.0, 0.0)
+    home = geo.Home(0.0, 0.0, 0.0)
     v.set_mission([item_at([0.0, 0.0, -20000.0], home), item_at([5000.0, 0.0, -20000.0], home)])
     m = cruising()
     v.step(m)

@@ -11,11 +11,13 @@ import pytest
 
 from airship.physics import frames
 from airship.io import mavlink as M
+from airship.mission import geodesy as geo
+from airship.physics.constants import EARTH_RADIUS_M
 from airship.physics.constants import DEG
 from airship.physics.dynamics import A_EL, A_ER, A_MU, A_RB, A_RU, A_TP, A_TS, N_ACT
 from airship.physics.vehicle import PAPER, PHYSICAL, PROFILES
 
-HOME = M.Home(lat_deg=30.5, lon_deg=114.3, alt_m=20000.0)
+HOME = geo.Home(lat_deg=30.5, lon_deg=114.3, alt_m=20000.0)
 
 
 def f32(x):
@@ -131,11 +133,11 @@ def test_hil_state_quaternion_for_tools():
         _, msgs = full_sensor_path(s)
         hsq = msgs[3]
         assert hsq.time_usec == s["time_usec"]
-        back = M.local_from_global(hsq.lat, hsq.lon, hsq.alt, HOME)
+        back = geo.local_from_global(hsq.lat, hsq.lon, hsq.alt, HOME)
         assert np.max(np.abs(back[:2] - s["p_n"][:2])) < 0.01          # within 1 cm
         assert abs(back[2] - s["p_n"][2]) <= 0.0005 + 1e-9             # alt in mm
         # independent oracle of the flat-earth conversion
-        lat = HOME.lat_deg + s["p_n"][0] / M.EARTH_RADIUS_M / DEG
+        lat = HOME.lat_deg + s["p_n"][0] / EARTH_RADIUS_M / DEG
         assert abs(hsq.lat - lat * 1e7) <= 0.5 + 1e-6
         assert bits(hsq.attitude_quaternion) == bits(f32(s["q"]))
         v_n = frames.rotation_matrix(s["q"]) @ s["v_b"]
@@ -144,15 +146,15 @@ def test_hil_state_quaternion_for_tools():
 
 
 def test_one_degree_of_latitude():
-    lat, lon, alt = M.global_from_local([M.EARTH_RADIUS_M * DEG, 0.0, -100.0], HOME)
+    lat, lon, alt = geo.global_from_local([EARTH_RADIUS_M * DEG, 0.0, -100.0], HOME)
     assert lat == round((HOME.lat_deg + 1.0) * 1e7)
     assert lon == round(HOME.lon_deg * 1e7)
     assert alt == round((HOME.alt_m + 100.0) * 1e3)
     # longitude wraps at the antimeridian both ways
-    home = M.Home(0.0, 179.9999, 0.0)
-    lat, lon, _ = M.global_from_local([0.0, 100.0, 0.0], home)
+    home = geo.Home(0.0, 179.9999, 0.0)
+    lat, lon, _ = geo.global_from_local([0.0, 100.0, 0.0], home)
     assert lon < 0
-    assert np.allclose(M.local_from_global(lat, lon, 0, home), [0.0, 100.0, 0.0], atol=0.01)
+    assert np.allclose(geo.local_from_global(lat, lon, 0, home), [0.0, 100.0, 0.0], atol=0.01)
 
 
 def test_fast_sensor_path_equals_real_encode_decode_bit_for_bit():

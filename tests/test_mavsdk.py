@@ -16,10 +16,11 @@ import time
 from mavsdk_driver import Station, from_raw, to_raw, within
 
 from airship.io import mavlink as mav
+from airship.mission import geodesy as geo
 from airship.mission.items import MissionItem
 from airship.mission.wpl import helix_mission
 
-HOME = mav.Home(0.0, 0.0, 0.0)
+HOME = geo.Home(0.0, 0.0, 0.0)
 FLOATS = ("param1", "param2", "param3", "param4", "z")
 EXACT_RAW = ("seq", "frame", "command", "current", "autocontinue", "x", "y", "mission_type")
 EXACT = ("command", "frame", "x", "y", "autocontinue")

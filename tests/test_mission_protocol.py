@@ -15,6 +15,7 @@ from dataclasses import replace
 import pytest
 
 from airship.io import mavlink as mav
+from airship.mission import geodesy as geo
 from airship.mission import items as ms
 from airship.mission.items import MissionItem
 from autopilot.link import store
@@ -23,7 +24,7 @@ from autopilot.link.missions import MissionServer
 D = mav.dialect
 GCS = (255, 190)       # MAVProxy / pymavlink scripts
 MAVSDK = (245, 190)    # interop.md: MAVSDK's ids
-HOME = mav.Home(47.0, 8.0, 500.0)
+HOME = geo.Home(47.0, 8.0, 500.0)
 A = D.MAV_MISSION_ACCEPTED
 
 
@@ -611,16 +612,31 @@ def test_check_item(item, code):
 
 
 def test_check_item_names_the_command():
+    # The pure check knows numbers; the MAVLink adapter's names make the label readable.
     assert ms.check_item(MissionItem(22)) == (
+        D.MAV_MISSION_UNSUPPORTED, "MAV_CMD 22 is not supported")
+    assert ms.check_item(MissionItem(22), mav.enum_name) == (
         D.MAV_MISSION_UNSUPPORTED, "MAV_CMD 22 (NAV_TAKEOFF) is not supported")
-    assert "(NAV_LOITER_TURNS)" in ms.check_item(_loiter(param1=0.0))[1]
+    assert "(NAV_LOITER_TURNS)" in ms.check_item(_loiter(param1=0.0), mav.enum_name)[1]
+    bad_frame = ms.check_item(_loiter(frame=1), mav.enum_name)[1]
+    assert "frame 1 (LOCAL_NED)" in bad_frame
+
+
+def test_the_mission_numbers_are_the_dialects():
+    for name in ("NAV_WAYPOINT", "NAV_LOITER_TURNS", "DO_CHANGE_SPEED"):
+        assert getattr(ms, name) == getattr(D, "MAV_CMD_" + name)
+    for name in ("GLOBAL", "MISSION", "GLOBAL_RELATIVE_ALT", "GLOBAL_INT",
+                 "GLOBAL_RELATIVE_ALT_INT", "GLOBAL_TERRAIN_ALT", "GLOBAL_TERRAIN_ALT_INT"):
+        assert getattr(ms, "FRAME_" + name) == getattr(D, "MAV_FRAME_" + name)
+    for result in ms.Result:
+        assert result == getattr(D, "MAV_MISSION_" + result.name)
 
 
 def test_check_mission():
     items = _mission()
     assert ms.check_mission(items) is None
     assert ms.check_mission(items, max_items=3)[0] == D.MAV_MISSION_NO_SPACE
-    code, text = ms.check_mission([items[0], items[1], MissionItem(22)])
+    code, text = ms.check_mission([items[0], items[1], MissionItem(22)], names=mav.enum_name)
     assert code == D.MAV_MISSION_UNSUPPORTED
     assert text == "item 2: MAV_CMD 22 (NAV_TAKEOFF) is not supported"
     assert ms.check_mission([]) is None

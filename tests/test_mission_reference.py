@@ -10,7 +10,7 @@ import pytest
 
 from airship.io import mavlink as mav
 from airship.mission import items as msn
-from airship.io.mavlink import Home
+from airship.mission.geodesy import Home
 from airship.mission.trajectory import Helix
 from autopilot.control.reference import MissionReference
 

@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 
 from airship.io import mavlink as mav
+from airship.mission import geodesy as geo
 from airship.mission import items as M
 from airship.mission import wpl as MF
 from airship.mission.trajectory import Helix
 from gcs_tools.cli import mission as mission_cli
-HOMES = [mav.Home(), mav.Home(47.1, 8.5, 400.25), mav.Home(-33.9, 151.2, 12.3)]
+HOMES = [geo.Home(), geo.Home(47.1, 8.5, 400.25), geo.Home(-33.9, 151.2, 12.3)]
 R_PAPER = 20.0 * 300.0 / (2.0 * math.pi)  # about 955 m
 
 
@@ -106,7 +107,7 @@ def test_waypoints_circumscribe_the_analytic_helix(home, turns, ppt, segments, d
 
 
 def test_right_turn_goes_east_and_left_turn_west_from_a_northward_start():
-    home = mav.Home()
+    home = geo.Home()
     right = MF.helix_mission(home, points_per_turn=36)[3].ned(home)
     left = MF.helix_mission(home, points_per_turn=36, direction=-1)[3].ned(home)
     assert right[0] > 40.0 and left[0] > 40.0          # both head north first
@@ -138,7 +139,7 @@ def test_loiter_centre_radius_and_final_altitude(home, direction):
 
 
 def test_radius_instead_of_period():
-    home = mav.Home()
+    home = geo.Home()
     by_radius = MF.helix_mission(home, radius=R_PAPER, form="loiter")
     by_period = MF.helix_mission(home, period=300.0, form="loiter")
     assert all(same_item(a, b) for a, b in zip(by_radius, by_period, strict=True))
@@ -165,7 +166,7 @@ def test_radius_instead_of_period():
 ])
 def test_helix_mission_refuses_bad_input(kwargs, words):
     with pytest.raises(ValueError) as exc:
-        MF.helix_mission(mav.Home(), **kwargs)
+        MF.helix_mission(geo.Home(), **kwargs)
     assert words in str(exc.value)
 
 
@@ -196,7 +197,7 @@ def test_a_hand_written_file_loads():
     assert (items[1].param1, items[1].param3, items[1].z) == (2.5, -120.0, 80.0)
     assert (items[2].param2, items[2].param3) == (20.0, -1.0)
     # Frame 3 (GLOBAL_RELATIVE_ALT) is kept and understood by MissionItem.ned.
-    home = mav.Home(47.3977419, 8.5455938, 400.0)
+    home = geo.Home(47.3977419, 8.5455938, 400.0)
     assert np.allclose(wp.ned(home), [0.0, 0.0, -50.5], atol=1e-6)
     assert MF.read_wpl("QGC WPL 110\n") == []
 
@@ -244,7 +245,7 @@ def test_write_refuses_what_cannot_be_written(item, words):
 
 
 def test_save_and_load(tmp_path):
-    items = MF.helix_mission(mav.Home(47.1, 8.5, 400.0))
+    items = MF.helix_mission(geo.Home(47.1, 8.5, 400.0))
     path = tmp_path / "helix.waypoints"
     MF.save_wpl(path, items)
     assert all(same_item(a, b) for a, b in zip(items, MF.load_wpl(path), strict=True))
@@ -269,7 +270,7 @@ def _mavwp():
 @pytest.mark.parametrize("form", MF.FORMS)
 def test_pymavlink_reads_our_file(tmp_path, form):
     mavwp = _mavwp()
-    home = mav.Home(47.1, 8.5, 400.0)
+    home = geo.Home(47.1, 8.5, 400.0)
     items = MF.helix_mission(home, form=form, direction=-1)
     path = tmp_path / "helix.waypoints"
     MF.save_wpl(path, items)
@@ -286,7 +287,7 @@ def test_pymavlink_reads_our_file(tmp_path, form):
 
 def test_we_read_pymavlinks_file(tmp_path):
     mavwp = _mavwp()
-    items = MF.helix_mission(mav.Home(47.1, 8.5, 400.0), form="loiter")
+    items = MF.helix_mission(geo.Home(47.1, 8.5, 400.0), form="loiter")
     ours = tmp_path / "ours.waypoints"
     MF.save_wpl(ours, items)
     loader = mavwp.MAVWPLoader()
@@ -320,7 +321,7 @@ def test_cli_writes_the_helix(tmp_path, capsys):
     assert summary.count("\n") == 1
     assert "27 items" in summary and "radius 954.93 m" in summary
     assert "climb 1 m/s" in summary and "600 s" in summary
-    expected = MF.helix_mission(mav.Home(47.1, 8.5, 400.0), turns=2.0, points_per_turn=12)
+    expected = MF.helix_mission(geo.Home(47.1, 8.5, 400.0), turns=2.0, points_per_turn=12)
     assert all(same_item(a, b) for a, b in zip(expected, MF.load_wpl(out), strict=True))
 
     out = tmp_path / "loiter.waypoints"

@@ -13,11 +13,12 @@ import pytest
 from mavproxy_driver import MavProxy
 
 from airship.io import mavlink as mav
+from airship.mission import geodesy as geo
 from airship.mission import wpl as mf
 from airship.mission.items import MAX_ITEMS, MissionItem
 
 d = mav.dialect
-HOME = mav.Home(0.0, 0.0, 0.0)
+HOME = geo.Home(0.0, 0.0, 0.0)
 
 
 def f32(x: float) -> float:

@@ -8,6 +8,7 @@ import numpy as np
 
 from airship.physics import frames
 from airship.io import mavlink as mav
+from airship.mission import geodesy as geo
 from airship.mission import wpl as mf
 from airship.physics import vehicle as V
 from airship.mission.items import item_at
@@ -15,7 +16,7 @@ from autopilot.control.core import Measurement
 from autopilot.flight.vehicle import AUTO, HOLD, MANUAL, Vehicle
 from params import table
 
-HOME = mav.Home(0.0, 0.0, 0.0)
+HOME = geo.Home(0.0, 0.0, 0.0)
 
 
 def measurement(t=0.0, p=(0.0, 0.0, -20000.0), yaw=0.0, speed=18.0) -> Measurement:

@@ -47,7 +47,8 @@ from numba import njit
 from pymavlink.dialects.v20 import ardupilotmega as dialect
 
 from airship.physics import frames
-from airship.physics.constants import DEG, EARTH_RADIUS_M
+from airship.mission.geodesy import HOME_ORIGIN, Home, clip_int, global_from_local
+from airship.physics.constants import DEG
 from airship.physics.dynamics import N_ACT
 from airship.physics.vehicle import VehicleProfile
 
@@ -126,6 +127,15 @@ def mavutil():
 
     mu.set_dialect(DIALECT_NAME)
     return mu
+
+
+def enum_name(enum: str, value: int) -> str | None:
+    """The name of ``value`` in the dialect's enum ``enum`` without its prefix
+    (``enum_name("MAV_CMD", 22)`` is ``"NAV_TAKEOFF"``), or None when there is none."""
+    entry = dialect.enums.get(enum, {}).get(value)
+    if entry is None or entry.name.endswith("_ENUM_END"):
+        return None
+    return entry.name.removeprefix(enum + "_")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -306,53 +316,6 @@ def _check_usec(time_usec) -> int:
     if not 0 <= tu <= _UINT64_MAX:
         raise ValueError(f"time_usec must be in 0..2^64-1, got {tu}")
     return tu
-
-
-@dataclass(frozen=True)
-class Home:
-    """Geodetic origin of the local NED frame (flat earth), for HIL_STATE_QUATERNION."""
-
-    lat_deg: float = 0.0
-    lon_deg: float = 0.0
-    alt_m: float = 0.0
-
-    def __post_init__(self):
-        if not all(math.isfinite(v) for v in (self.lat_deg, self.lon_deg, self.alt_m)):
-            raise ValueError("home must be finite")
-        if not -89.0 <= self.lat_deg <= 89.0:
-            raise ValueError(f"home latitude must be within +-89 deg, got {self.lat_deg}")
-
-
-HOME_ORIGIN = Home()
-
-
-def global_from_local(p_n, home: Home = HOME_ORIGIN) -> tuple[int, int, int]:
-    """NED position (m) -> (lat degE7, lon degE7, alt mm), flat earth about ``home``.
-
-    lat = lat0 + north / R, lon = lon0 + east / (R cos lat0), alt = alt0 - down, R the WGS-84
-    semi-major axis. One degE7 of latitude is 1.1 cm: the round trip is within 0.6 cm.
-    """
-    north, east, down = (float(a) for a in p_n)
-    lat = home.lat_deg + north / EARTH_RADIUS_M / DEG
-    lon = home.lon_deg + east / (EARTH_RADIUS_M * math.cos(home.lat_deg * DEG)) / DEG
-    lat = min(90.0, max(-90.0, lat))
-    lon = (lon + 180.0) % 360.0 - 180.0
-    return (int(round(lat * 1e7)), int(round(lon * 1e7)),
-            clip_int(round((home.alt_m - down) * 1e3), -(2**31), 2**31 - 1))
-
-
-def local_from_global(lat_e7: int, lon_e7: int, alt_mm: int, home: Home = HOME_ORIGIN
-                      ) -> np.ndarray:
-    """Inverse of :func:`global_from_local`: NED position (3,), m."""
-    dlat = lat_e7 * 1e-7 - home.lat_deg
-    dlon = (lon_e7 * 1e-7 - home.lon_deg + 180.0) % 360.0 - 180.0
-    return np.array([dlat * DEG * EARTH_RADIUS_M,
-                     dlon * DEG * EARTH_RADIUS_M * math.cos(home.lat_deg * DEG),
-                     home.alt_m - alt_mm * 1e-3])
-
-
-def clip_int(x, lo: int, hi: int) -> int:
-    return int(min(hi, max(lo, x)))
 
 
 def _vec(a, n: int, name: str) -> list:

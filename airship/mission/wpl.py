@@ -51,7 +51,7 @@ import os
 import re
 import tempfile
 
-from airship.io import mavlink as mav
+from airship.mission import geodesy as geo
 from airship.mission import items as M
 from airship.mission.trajectory import Helix
 
@@ -61,8 +61,8 @@ COLUMNS = ("INDEX", "CURRENT", "FRAME", "COMMAND", "P1", "P2", "P3", "P4", "X/LA
 
 # Frames whose X/Y are a latitude and longitude (checked against +-90 and +-180 deg on reading).
 _GEODETIC_FRAMES = {M.FRAME_GLOBAL, M.FRAME_GLOBAL_RELATIVE_ALT, M.FRAME_GLOBAL_INT,
-                    M.FRAME_GLOBAL_RELATIVE_ALT_INT, mav.dialect.MAV_FRAME_GLOBAL_TERRAIN_ALT,
-                    mav.dialect.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT}
+                    M.FRAME_GLOBAL_RELATIVE_ALT_INT, M.FRAME_GLOBAL_TERRAIN_ALT,
+                    M.FRAME_GLOBAL_TERRAIN_ALT_INT}
 _INT32_MAX = 2**31 - 1
 
 # Plain decimal numbers only: Python's float() would also take "1_0", "inf" and " 1".
@@ -304,7 +304,7 @@ def _tidy_alt(it: M.MissionItem) -> M.MissionItem:
     return dataclasses.replace(it, z=snapped) if abs(snapped - it.z) < 1e-9 else it
 
 
-def _waypoint(p_n, home: mav.Home) -> M.MissionItem:
+def _waypoint(p_n, home: geo.Home) -> M.MissionItem:
     # NAV_WAYPOINT: param1 hold 0 s, param2 acceptance radius 0 (the autopilot's default),
     # param3 pass radius 0, param4 yaw NaN (unchanged). item_at refuses NaN, so set it after.
     it = M.item_at(p_n, home, M.NAV_WAYPOINT, relative=True,
@@ -312,7 +312,7 @@ def _waypoint(p_n, home: mav.Home) -> M.MissionItem:
     return dataclasses.replace(_tidy_alt(it), param4=math.nan)
 
 
-def helix_mission(home: mav.Home, speed: float = 20.0, period: float | None = None,
+def helix_mission(home: geo.Home, speed: float = 20.0, period: float | None = None,
                   radius: float | None = None, climb: float = 1.0, turns: float = 1.0,
                   points_per_turn: int = 36,
                   start: tuple[float, float, float] = (40.0, -50.0, -19960.0),

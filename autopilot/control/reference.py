@@ -95,7 +95,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from airship.mission import items as msn
-from airship.io.mavlink import Home
+from airship.mission.geodesy import Home
 
 MERGE_DIST = 1.0
 """A waypoint this close (m, 3-D) to the previous waypoint or p0 is reached there."""

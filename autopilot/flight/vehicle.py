@@ -31,6 +31,7 @@ import numpy as np
 
 from airship.physics import frames
 from airship.io import mavlink as mav
+from airship.mission import geodesy as geo
 from airship.physics.dynamics import A_EL, A_ER, A_RB, A_RU, A_TP, A_TS, N_ACT
 from airship.mission.items import NAV_LOITER_TURNS, MissionItem, item_at
 from airship.mission.trajectory import Helix
@@ -46,8 +47,8 @@ FLOWN = (MANUAL, AUTO, HOLD)
 REFERENCES = ("mission", "helix")
 
 
-def home_of(params: dict) -> mav.Home:
-    return mav.Home(params["HOME_LAT"], params["HOME_LON"], params["HOME_ALT"])
+def home_of(params: dict) -> geo.Home:
+    return geo.Home(params["HOME_LAT"], params["HOME_LON"], params["HOME_ALT"])
 
 
 class Vehicle:
@@ -230,7 +231,7 @@ class Vehicle:
     # a circle of MIS_HOLD_RADIUS (the helix's 955 m by default, which it flies well).
     ORBIT_TURNS = 1000.0  # about 80 h at 20 m/s: for ever, for a flight
 
-    def _orbit(self, home: mav.Home, p_on, course: float, alt_ned: float) -> MissionItem:
+    def _orbit(self, home: geo.Home, p_on, course: float, alt_ned: float) -> MissionItem:
         """A loiter item whose circle passes through ``p_on`` (NED) tangent to ``course``
         (rad), turning right, at the height ``alt_ned`` (NED down)."""
         r = self.params["MIS_HOLD_RADIUS"]
@@ -238,7 +239,7 @@ class Vehicle:
         return item_at(centre, home, command=NAV_LOITER_TURNS, param1=self.ORBIT_TURNS,
                        param3=r)
 
-    def _end_orbit(self, home: mav.Home, nav: list[MissionItem], p0) -> list[MissionItem]:
+    def _end_orbit(self, home: geo.Home, nav: list[MissionItem], p0) -> list[MissionItem]:
         """Where the mission's position items ``nav`` end: the last loiter's circle again, or
         a circle through the last waypoint along the course that arrives there."""
         last = nav[-1]

@@ -37,6 +37,7 @@ import time
 
 from airship.physics import frames
 from airship.io import mavlink as mav
+from airship.mission import geodesy as geo
 from autopilot.flight.vehicle import MODE_NUMBERS, MODES, Vehicle, home_of
 from params import table
 
@@ -445,7 +446,7 @@ class GcsLink:
         hdg = math.degrees(yaw) % 360.0
         home = home_of(v.params)
         if mid == d.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-            lat, lon, alt = mav.global_from_local(m.p_n, home)
+            lat, lon, alt = geo.global_from_local(m.p_n, home)
             rel = mav.clip_int(round(-m.p_n[2] * 1e3), -(2**31), 2**31 - 1)
             return d.MAVLink_global_position_int_message(
                 tb, lat, lon, alt, rel, _int16(v_n[0] * 100), _int16(v_n[1] * 100),

@@ -297,7 +297,7 @@ class MissionServer:
             return [(self._request(up), src)]
         item = (_from_float_item(msg) if msg.get_type() == "MISSION_ITEM"
                 else _from_int_item(msg))
-        bad = check_item(item)
+        bad = check_item(item, mav.enum_name)
         if bad is not None:
             # An error ends the transaction at both ends; the mission stays as it was.
             self._upload = None
@@ -411,7 +411,7 @@ class MissionServer:
         except store.StoreError as exc:
             self._say(mav.MAV_SEVERITY_ERROR, f"Mission store not used, starting empty: {exc}")
             return
-        bad = check_mission(items, self.max_items)
+        bad = check_mission(items, self.max_items, mav.enum_name)
         if bad is not None:
             self._say(mav.MAV_SEVERITY_ERROR,
                       f"Stored mission refused, starting empty: {bad[1]}")

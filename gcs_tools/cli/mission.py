@@ -33,7 +33,7 @@ def _triple(kind: str, names: str):
 
 
 def _home(text: str):
-    from airship.io.mavlink import Home
+    from airship.mission.geodesy import Home
 
     lat, lon, alt = _triple("home", "LAT,LON,ALT")(text)
     try:
@@ -83,7 +83,7 @@ def cmd_helix(args, parser: argparse.ArgumentParser | None = None) -> int:
     """Write the helix mission; print a one-line summary. Problems exit 2 via ``parser``."""
     from airship.mission import items as M
     from airship.mission import wpl as MF
-    from airship.io.mavlink import Home
+    from airship.mission.geodesy import Home
 
     def fail(message: str) -> int:
         if parser is not None:

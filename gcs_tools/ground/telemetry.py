@@ -31,7 +31,7 @@ import time
 
 import numpy as np
 
-ROOT = pathlib.Path(__file__).resolve().parent.parent
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 DOC = "docs/telemetry.md"
 RATE_WINDOW = 5.0  # s of wall time the monitor's rates are counted over
 MONITOR_TOPICS = ("state", "reference", "tracking_error", "observer", "wind_estimate",

@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 from airship.io import mavlink as mav
+from airship.mission import geodesy as geo
 from airship.mission import wpl as missionfile
 from airship.physics import vehicle as V
 from params import table
@@ -65,7 +66,7 @@ def run_fly(scenario: str, controller: str, vehicle: str = "paper-dt", duration:
     if disturbance_scale is None:
         disturbance_scale = holdable_scale(vehicle) if scenario != "nominal" else 0.0
     values = table.load_set(controller)
-    home = mav.Home(values["HOME_LAT"], values["HOME_LON"], values["HOME_ALT"])
+    home = geo.Home(values["HOME_LAT"], values["HOME_LON"], values["HOME_ALT"])
     # One turn more than the flight: the mission then never brakes to its end point inside
     # the flight (braking from 20 m/s at MIS_ACC_LON takes 400 s and 4 km).
     items = missionfile.helix_mission(home, form=form, turns=math.ceil(duration / 300.0) + 1)
