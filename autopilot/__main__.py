@@ -21,7 +21,7 @@ from airship.physics import vehicle as V
 from autopilot.link import store
 from autopilot.link.gcs import GCS_LISTEN_PORT, GCS_PORT, GcsLink, mode_number
 from autopilot.link.hil import Autopilot
-from autopilot.flight.vehicle import REFERENCES, Vehicle
+from autopilot.flight.vehicle import REFERENCES, Say, Severity, Vehicle
 from params import table
 
 PARAMS_FILE = "params.json"
@@ -119,24 +119,24 @@ def main(argv=None) -> int:
             for p in (state_dir / name, store.previous(state_dir / name)):
                 p.unlink(missing_ok=True)
     params = ParamStore(state_dir / PARAMS_FILE, start)
-    vehicle = Vehicle(V.get_profile(args.vehicle), params.values(), reference=args.reference)
+    vehicle = Vehicle(V.get_profile(args.vehicle), params.values(), reference=args.reference,
+                      arm_at_first_data=args.arm)
+    notes = []  # what the stores say at boot, for every station to hear
     for text in ([params.note] if params.note else []) + params.refused:
-        vehicle.events.append((mav.MAV_SEVERITY_WARNING, f"Params: {text}"))
+        notes.append(Say(Severity.WARNING, f"Params: {text}"))
         print(f"autopilot: {text}", file=sys.stderr)
-
-    missions = _mission_server(state_dir / MISSION_FILE, vehicle)
-    vehicle.notes = list(vehicle.events)  # what the stores said, for every station to hear
+    missions = _mission_server(state_dir / MISSION_FILE, vehicle, notes)
     if mode is not None:
-        ok, why = vehicle.set_mode(mode)
-        if not ok:
-            print(f"autopilot: --mode {args.mode}: {why}", file=sys.stderr)
+        out = vehicle.set_mode(mode)
+        if not out.ok:
+            print(f"autopilot: --mode {args.mode}: {out.text}", file=sys.stderr)
             return 2
     sitl_port, hil_port = mav.hil_ports(args.instance)
     listen = (GCS_LISTEN_PORT + 10 * args.instance if args.gcs_listen_port is None
               else args.gcs_listen_port)
     try:
         gcs = GcsLink(vehicle, args.gcs_port or GCS_PORT + 10 * args.instance, listen,
-                      on_param_change=params.save, missions=missions)
+                      on_param_change=params.save, missions=missions, notes=notes)
     except OSError as exc:
         print(f"autopilot: cannot bind UDP port {listen}: {exc.strerror}", file=sys.stderr)
         return 2
@@ -152,9 +152,9 @@ def main(argv=None) -> int:
         print(f"autopilot: cannot bind UDP port {args.hil_port or hil_port}: {exc.strerror}",
               file=sys.stderr)
         return 2
+    gcs.say(notes)
+    missions.statustext = gcs.statustext  # from now on the link says it at once
     warm_up(vehicle)
-    if args.arm:
-        vehicle.arm_at_first_data = True
 
     def _stop(signum, frame):
         loop.stop = True
@@ -187,13 +187,14 @@ def warm_up(vehicle: Vehicle) -> None:
                           airspeed=18.0, alpha=0.0, beta=0.0))
 
 
-def _mission_server(path: Path, vehicle: Vehicle):
-    """The mission protocol, with the stored mission in force from the start."""
+def _mission_server(path: Path, vehicle: Vehicle, notes: list):
+    """The mission protocol, with the stored mission in force from the start; what its store
+    says at boot goes to ``notes``."""
     from autopilot.link.missions import MissionServer
 
     server = MissionServer(str(path), on_change=vehicle.set_mission,
-                           statustext=lambda severity, text: vehicle.events.append(
-                               (severity, text)), on_current=vehicle.set_current)
+                           statustext=lambda severity, text: notes.append(
+                               Say(Severity(severity), text)), on_current=vehicle.set_current)
     vehicle.set_mission(server.items, server.current)
     return server
 

@@ -54,7 +54,7 @@ TABLE: tuple[Param, ...] = (
     _p("CTRL_DO", int, "", 0, 1, 1, "disturbance-observer compensation u_f of eq. (16) on"),
     _p("CTRL_LIMIT", int, "", 0, 1, 1,
        "command limits bound 0: the law's acceleration, 1: its share beyond the model"),
-    # Trajectory guider (spec section 7).
+    # Trajectory guider (docs/spec/guidance.md §7).
     _p("GUID_SIGMA1", float, "1/s", 1e-3, 10.0, 0.1, "position spring sigma1 (eq. 64)"),
     _p("GUID_SIGMA2", float, "1/s", 1e-3, 10.0, 0.2, "velocity damper sigma2 (eq. 64)"),
     _p("GUID_C_PSI", float, "deg s/m", 0.0, 90.0, 2.0,
@@ -108,7 +108,7 @@ TABLE: tuple[Param, ...] = (
     _p("WOBS_ENABLE", int, "", 0, 1, 1, "wind observer on (its estimate feeds the model)"),
     _p("WOBS_L_XI", float, "1/s", 0.0, 20.0, 1.0, "position gain L_xi"),
     _p("WOBS_L_W", float, "1/s^2", 0.0, 20.0, 0.75, "wind gain L_w"),
-    # Allocation (section 3.3, spec section 9).
+    # Allocation (section 3.3, docs/spec/allocation.md §9).
     _p("ALLOC_GAMMA", float, "-", 1.0, 1e9, 1e4, "WLS weight of the demand error"),
     _p("ALLOC_ITER", int, "", 1, 500, 50, "active-set iteration bound"),
     _p("ALLOC_MU_STEP", float, "rad", 1e-5, 1.0, 0.005,

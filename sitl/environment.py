@@ -1,4 +1,4 @@
-"""What the plant meets and the controller does not know (spec section 6).
+"""What the plant meets and the controller does not know (docs/spec/scenarios.md §6).
 
 - the constant disturbance f of paper eq. (62), added to nu_dot, times a disturbance scale s;
 - the aerodynamic uncertainty of paper eq. (67), on the plant's hull aerodynamics only;
@@ -34,7 +34,7 @@ N_ENV = 14
 class Gust:
     """1-cosine gust, paper eqs. (68)-(69).
 
-    ``u_ref`` is taken as true airspeed (spec section 6); ``start`` in s of simulated time.
+    ``u_ref`` is taken as true airspeed (docs/spec/scenarios.md §6); ``start`` in s of simulated time.
     """
 
     start: float = 200.0
@@ -178,9 +178,3 @@ def wind(x_air, E, turb, t, gust_on):
         else:
             vd, td = vd + v, td + a
     return (vn, ve, vd), (gn, ge, gd), (tn, te, td)
-
-
-def uncertainty_factors(alpha: float) -> np.ndarray:
-    """Paper eq. (67): factors on the hull aerodynamics X, Y, Z, L, M, N (alpha in rad)."""
-    return np.array([1.3 + 0.5 * alpha, 1.3 + 0.5 * alpha, 1.3 - 0.5 * alpha,
-                     0.7 - 0.5 * alpha, 0.7 - 0.5 * alpha, 0.7 - 0.5 * alpha])

@@ -1,4 +1,4 @@
-"""The simulated airship: right-hand side, actuators and fixed-step RK4 (spec sections 4-5).
+"""The simulated airship: right-hand side, actuators and fixed-step RK4 (docs/spec/dynamics.md §4-5).
 
 :func:`derivatives` is the one pure right-hand side ``x_dot = f(t, x, act, ...)`` (no clock,
 no RNG, no I/O); :func:`rk4_step` integrates it with the actuators held over the step;
@@ -24,35 +24,57 @@ from sitl.environment import Environment
 
 
 @njit(cache=True)
+def air_motion(t, x, env, turb, gust_on):
+    """The wind at state ``x`` and time ``t`` and what it does to the hull's air data.
+
+    Returns ``(v_w, a_w, x_air_dot)``: the wind (NED, m/s), its acceleration along the flight
+    (NED, m/s^2: the gust's gradient times the air distance's rate, plus the turbulence's time
+    derivative) and the rate of the air distance (m/s: the airspeed once the gust has started,
+    eq. 68's x_d; zero before).
+    """
+    vw, dvdx, dvdt = E.wind(x[S.X_AIR], env, turb, t, gust_on)
+    r = frames.rotation(x[S.QUAT])
+    vwb = frames.to_body(r, vw)
+    ur, vr, wr = x[7] - vwb[0], x[8] - vwb[1], x[9] - vwb[2]
+    va = math.sqrt(ur * ur + vr * vr + wr * wr)
+    xa = va if gust_on else 0.0
+    aw = (dvdx[0] * xa + dvdt[0], dvdx[1] * xa + dvdt[1], dvdx[2] * xa + dvdt[2])
+    return vw, aw, xa
+
+
+@njit(cache=True)
+def aero_uncertainty(fa, alpha):
+    """Paper eq. (67): what the uncertain hull aerodynamics add to the model's ``fa`` (6-tuple,
+    N and N m) at angle of attack ``alpha`` (rad): factors 1.3 + 0.5 alpha on X and Y,
+    1.3 - 0.5 alpha on Z, 0.7 - 0.5 alpha on L, M, N, less the nominal 1."""
+    kxy, kz, kmom = 0.3 + 0.5 * alpha, 0.3 - 0.5 * alpha, -0.3 - 0.5 * alpha
+    return (kxy * fa[0], kxy * fa[1], kz * fa[2], kmom * fa[3], kmom * fa[4], kmom * fa[5])
+
+
+@njit(cache=True)
 def derivatives_into(out, t, x, act, P, Minv, env, turb, gust_on):
-    """Write x_dot (14,) into ``out``: paper eqs. (1), (5), (12) with the environment of spec 6.
+    """Write x_dot (14,) into ``out``: paper eqs. (1), (5), (12) with the environment of
+    docs/spec/scenarios.md §6.
 
     ``gust_on`` says whether the gust has started; it is an event at a step boundary (see
     :func:`gust_started`), held over a step like the actuators, so that no RK4 stage straddles
     the start.
     """
-    vw, dvdx, dvdt = E.wind(x[S.X_AIR], env, turb, t, gust_on)
-    r = frames.rotation(x[3:7])
-    vwb = frames.to_body(r, vw)
-    ur, vr, wr = x[7] - vwb[0], x[8] - vwb[1], x[9] - vwb[2]
-    va = math.sqrt(ur * ur + vr * vr + wr * wr)
-    # Air distance grows once the gust has started (eq. 68's x_d).
-    xa = va if gust_on else 0.0
-    aw = (dvdx[0] * xa + dvdt[0], dvdx[1] * xa + dvdt[1], dvdx[2] * xa + dvdt[2])
+    vw, aw, xa = air_motion(t, x, env, turb, gust_on)
     force, fa, _, alpha = D.body_forces(x, act, vw, aw, P)
     f0, f1, f2, f3, f4, f5 = force
     if env[E.E_UNCERTAIN] > 0.0:
-        # Paper eq. (67): the plant's hull aerodynamics differ from the model's.
-        kxy, kz, kmom = 0.3 + 0.5 * alpha, 0.3 - 0.5 * alpha, -0.3 - 0.5 * alpha
-        f0 += kxy * fa[0]
-        f1 += kxy * fa[1]
-        f2 += kz * fa[2]
-        f3 += kmom * fa[3]
-        f4 += kmom * fa[4]
-        f5 += kmom * fa[5]
+        u = aero_uncertainty(fa, alpha)
+        f0 += u[0]
+        f1 += u[1]
+        f2 += u[2]
+        f3 += u[3]
+        f4 += u[4]
+        f5 += u[5]
     for i in range(6):
         out[7 + i] = env[E.E_F0 + i] + (Minv[i, 0] * f0 + Minv[i, 1] * f1 + Minv[i, 2] * f2
                                         + Minv[i, 3] * f3 + Minv[i, 4] * f4 + Minv[i, 5] * f5)
+    r = frames.rotation(x[S.QUAT])
     pn = frames.to_ned(r, (x[7], x[8], x[9]))
     out[0], out[1], out[2] = pn[0], pn[1], pn[2]
     q0, q1, q2, q3 = x[3], x[4], x[5], x[6]
@@ -210,23 +232,23 @@ def air_data_at(x, t, P, env, turb):
     return va, alpha, beta, vw
 
 
-N_SENSE = 19
-"""Entries written by :func:`sense_into` (see there)."""
-
-
 @njit(cache=True)
-def sense_into(out, x, t, P, env, turb):
-    """The sensors and the wind in one compiled call, into ``out`` (19,); whether x is finite.
+def sense_into(out, wind, x, t, P, env, turb):
+    """The sensors and the wind in one compiled call; whether the state ``x`` is finite.
 
-    ``out``: p_n (3), q (4), v_b (3), w_b (3) as in the state, then airspeed, alpha, beta (as
-    :meth:`Plant.sensors`), then the true wind NED (3, as :meth:`Plant.wind`). Returns whether
-    every entry of the state ``x`` is finite.
+    ``out`` (17,) takes the sensor sample at time ``t`` (the layout of
+    :mod:`airship.physics.state`: the state's position, attitude and velocities as they are,
+    and airspeed, alpha, beta as :meth:`Plant.sensors`), ``wind`` (3,) the true wind NED
+    (as :meth:`Plant.wind`).
     """
-    for i in range(13):
-        out[i] = x[i]
+    out[S.S_T] = t
+    out[S.S_PN] = x[S.PN]
+    out[S.S_Q] = x[S.QUAT]
+    out[S.S_VB] = x[S.VB]
+    out[S.S_WB] = x[S.WB]
     va, alpha, beta, vw = air_data_at(x, t, P, env, turb)
-    out[13], out[14], out[15] = va, alpha, beta
-    out[16], out[17], out[18] = vw[0], vw[1], vw[2]
+    out[S.S_AIRSPEED], out[S.S_ALPHA], out[S.S_BETA] = va, alpha, beta
+    wind[0], wind[1], wind[2] = vw[0], vw[1], vw[2]
     finite = True
     for i in range(x.shape[0]):
         if not math.isfinite(x[i]):
@@ -235,12 +257,12 @@ def sense_into(out, x, t, P, env, turb):
 
 
 @njit(cache=True)
-def step_sense_into(act_out, x_out, out, act, x, cmd, t, t_next, dt, P, Minv, env, turb):
+def step_sense_into(act_out, x_out, out, wind, act, x, cmd, t, t_next, dt, P, Minv, env, turb):
     """:func:`plant_step_into` from time ``t``, then :func:`sense_into` the new state at
     ``t_next`` (the time after the step as the plant counts it, see :meth:`Plant.step_sense`).
     """
     plant_step_into(act_out, x_out, act, x, cmd, t, dt, P, Minv, env, turb)
-    return sense_into(out, x_out, t_next, P, env, turb)
+    return sense_into(out, wind, x_out, t_next, P, env, turb)
 
 
 PLANT_DT = 0.01
@@ -297,13 +319,15 @@ class Plant:
         self.steps += 1
         return self.x
 
-    def step_sense(self, cmd, out) -> bool:
-        """:meth:`step`, then :meth:`sense` into ``out`` (19,), in one compiled call."""
+    def step_sense(self, cmd, out, wind) -> bool:
+        """:meth:`step`, then :meth:`sense` into ``out`` (17,) and ``wind`` (3,), in one
+        compiled call."""
         cmd = np.asarray(cmd, dtype=np.float64)
         act, x = np.empty(D.N_ACT), np.empty(S.N_STATE)
         t0, steps, dt = self.t0, self.steps, self.dt
-        finite = step_sense_into(act, x, out, self.act, self.x, cmd, t0 + steps * dt,
-                                 t0 + (steps + 1) * dt, dt, self.P, self.Minv, self.E, self.turb)
+        finite = step_sense_into(act, x, out, wind, self.act, self.x, cmd, t0 + steps * dt,
+                                 t0 + (steps + 1) * dt, dt, self.P, self.Minv, self.E,
+                                 self.turb)
         self.act, self.x = act, x
         self.steps = steps + 1
         return finite
@@ -338,10 +362,11 @@ class Plant:
         return (x[S.PN].copy(), x[S.QUAT].copy(), x[S.VB].copy(), x[S.WB].copy(), va, alpha,
                 beta)
 
-    def sense(self, out) -> bool:
-        """The sensors and the true wind now, into ``out`` (shape (19,), see :func:`sense_into`);
-        whether the state is finite. The values of :meth:`sensors` and :meth:`wind`."""
-        return sense_into(out, self.x, self.t, self.P, self.E, self.turb)
+    def sense(self, out, wind) -> bool:
+        """The sensor sample now into ``out`` (17,) and the true wind into ``wind`` (3,) (see
+        :func:`sense_into`); whether the state is finite. The values of :meth:`sensors` and
+        :meth:`wind`."""
+        return sense_into(out, wind, self.x, self.t, self.P, self.E, self.turb)
 
     def derivatives(self) -> np.ndarray:
         """x_dot at the current state and actuator positions."""

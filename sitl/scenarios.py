@@ -7,7 +7,7 @@
 
 The initial state is p0 = [0, 0, -20000] m, v0 = [18, 0, 0] m/s, level, at rest in rotation;
 the reference is the helix of eq. (66). s = 1 is the paper's and is beyond the authority of
-every profile (spec section 6; ``airship authority`` computes the largest holdable s).
+every profile (docs/spec/scenarios.md §6; ``airship authority`` computes the largest holdable s).
 """
 
 from __future__ import annotations

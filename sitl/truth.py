@@ -20,7 +20,8 @@ from airship.physics import state as S
 from airship.io import zenoh_link as Z
 from airship.io.zenoh_link import Field, TopicSpec
 from sitl import environment as E
-from sitl.plant import gust_started
+from sitl.plant import aero_uncertainty, air_motion, gust_started
+
 
 F = Field
 TOPICS: dict[str, TopicSpec] = {s.name: s for s in (
@@ -62,17 +63,9 @@ def uncertainty_force(plant) -> np.ndarray:
     if plant.E[E.E_UNCERTAIN] <= 0.0:
         return np.zeros(6)
     x, t = plant.x, plant.t
-    on = gust_started(t, plant.E)
-    vw, dvdx, dvdt = E.wind(x[S.X_AIR], plant.E, plant.turb, t, on)
-    r = frames.rotation(x[3:7])
-    vwb = frames.to_body(r, vw)
-    va = math.sqrt((x[7] - vwb[0]) ** 2 + (x[8] - vwb[1]) ** 2 + (x[9] - vwb[2]) ** 2)
-    xa = va if on else 0.0
-    aw = tuple(float(dvdx[i] * xa + dvdt[i]) for i in range(3))
-    _, fa, _, alpha = D.body_forces(x, plant.act, tuple(float(v) for v in vw), aw, plant.P)
-    kxy, kz, kmom = 0.3 + 0.5 * alpha, 0.3 - 0.5 * alpha, -0.3 - 0.5 * alpha
-    return np.array([kxy * fa[0], kxy * fa[1], kz * fa[2], kmom * fa[3], kmom * fa[4],
-                     kmom * fa[5]])
+    vw, aw, _ = air_motion(t, x, plant.E, plant.turb, gust_started(t, plant.E))
+    _, fa, _, alpha = D.body_forces(x, plant.act, vw, aw, plant.P)
+    return np.array(aero_uncertainty(fa, alpha))
 
 
 class SitlTruth(Z.RatePublisher):
@@ -109,8 +102,8 @@ class SitlTruth(Z.RatePublisher):
         x = plant.x
         va, alpha, beta = plant.air_data()
         q = x[S.QUAT]
-        return {"p_n": Z.vec(x[S.PN]), "v_n": Z.rotate(Z.vec(q), Z.vec(x[S.VB])),
-                "v_b": Z.vec(x[S.VB]), "euler": Z.euler_from_quat(Z.vec(q)),
+        return {"p_n": Z.vec(x[S.PN]), "v_n": frames.ned_from_body(q, x[S.VB]),
+                "v_b": Z.vec(x[S.VB]), "euler": list(frames.euler_from_quat(q)),
                 "q": Z.vec(q), "w_b": Z.vec(x[S.WB]), "airspeed": float(va),
                 "alpha": float(alpha), "beta": float(beta), "x_air": float(x[S.X_AIR])}
 

@@ -1,4 +1,4 @@
-"""MAVProxy as a real ground station in tests, driven through its stdin (interop.md)."""
+"""MAVProxy as a real ground station in tests, driven through its stdin (docs/ground-stations.md)."""
 
 from __future__ import annotations
 

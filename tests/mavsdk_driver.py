@@ -3,7 +3,7 @@
 MAVSDK runs in the test process, on the asyncio API (``mavsdk.asyncio``). It connects the way
 QGroundControl does: ``udpin://127.0.0.1:<port>`` on the port the autopilot sends to (the rig's
 ``gcs_port``); MAVSDK learns the vehicle's address from its first heartbeat and answers there.
-As a GROUND_STATION it is system 245, component 190 (interop.md).
+As a GROUND_STATION it is system 245, component 190 (docs/ground-stations.md).
 
 Two things about the binding shape this module:
 

@@ -6,20 +6,47 @@ import math
 
 import numpy as np
 import pytest
+from oracle_control import Law as NumpyLaw
 
-from autopilot.control.attitude import LAWS, BSMC2, euler_rate_matrices, switching
+from airship.physics import frames
+from autopilot.control import attitude
 from params import table
 
-LAW_NAMES = sorted(LAWS)
+LAW_NAMES = sorted(attitude.LAWS)
+
+
+class Law:
+    """The compiled block of one law with its own gains and state records."""
+
+    def __init__(self, name: str, p: dict):
+        self.p = p
+        self.g = attitude.gains(p, name)
+        self.s = np.zeros(1, attitude.STATE)
+
+    def omega_dot(self, dt, eta, omega, eta_d, eta_d_dot, eta_d_ddot) -> np.ndarray:
+        return attitude.omega_dot(self.g[0], self.s[0], dt, np.asarray(eta, float),
+                                  np.asarray(omega, float), np.asarray(eta_d, float),
+                                  np.asarray(eta_d_dot, float), np.asarray(eta_d_ddot, float))
+
+    @property
+    def d_hat(self) -> np.ndarray:
+        return self.s[0]["d_hat"].copy()
+
+    @property
+    def z1(self) -> np.ndarray:
+        return self.s[0]["z1"].copy()
+
+    @property
+    def z1_dot(self) -> np.ndarray:
+        return self.s[0]["z1_dot"].copy()
 
 
 def make(name, **over):
-    return LAWS[name](table.validated(over))
+    return Law(name, table.validated(over))
 
 
 def rate_matrix(eta):
-    j, _ = euler_rate_matrices(eta[0], eta[1], 0.0, 0.0)
-    return j
+    return frames.euler_rates_matrix(eta[0], eta[1])
 
 
 def fly_attitude(law, eta0, d, seconds, dt=1e-3, record=None):
@@ -85,14 +112,15 @@ def test_yaw_error_wraps_the_short_way():
 
 
 def test_switching_has_a_boundary_layer():
-    s = np.array([-1.0, -0.01, 0.0, 0.02, 3.0])
-    np.testing.assert_array_equal(switching(s, 0.0), np.sign(s))
-    np.testing.assert_allclose(switching(s, 0.05), [-1.0, -0.2, 0.0, 0.4, 1.0])
+    s = [-1.0, -0.01, 0.0, 0.02, 3.0]
+    assert [attitude.switching(x, 0.0) for x in s] == list(np.sign(s))
+    np.testing.assert_allclose([attitude.switching(x, 0.05) for x in s],
+                               [-1.0, -0.2, 0.0, 0.4, 1.0])
 
 
 def test_bsmc2_lyapunov_function_decreases_outside_the_boundary_layer():
     layer = 0.02
-    law = BSMC2(table.validated({"ATT_BLAYER": layer}))
+    law = make("bsmc2", ATT_BLAYER=layer)
     p = law.p
     d = np.array([0.05, -0.02, 0.03])
     h21, k1, gamma = p["ATT_H1"], p["ATT_K1"], p["ATT_GAMMA_D"]
@@ -127,22 +155,22 @@ def random_states(rng, n):
 @pytest.mark.parametrize("layer", [0.0, 0.05])
 @pytest.mark.parametrize("adapt", [0, 1])
 def test_compiled_law_is_its_numpy_form(name, layer, adapt):
-    # omega_dot (compiled) against eta_ddot and adapt composed in NumPy, tick after tick.
-    over = {"ATT_BLAYER": layer, "ATT_ADAPT": adapt, "ATT_GAMMA_D": 1.5, "ATT_K1": 0.7}
-    fast, ref = make(name, **over), make(name, **over)
+    # The compiled block against the law written in NumPy from the equations, tick after tick.
+    p = table.validated({"ATT_BLAYER": layer, "ATT_ADAPT": adapt, "ATT_GAMMA_D": 1.5,
+                         "ATT_K1": 0.7})
+    fast, ref = Law(name, p), NumpyLaw(name, p)
     rng = np.random.default_rng(7)
     for args in random_states(rng, 200):
-        np.testing.assert_allclose(fast.omega_dot(*args), ref.omega_dot_numpy(*args),
+        np.testing.assert_allclose(fast.omega_dot(*args), ref.omega_dot(*args),
                                    rtol=1e-12, atol=1e-14)
-        np.testing.assert_allclose(fast.last_z1, ref.last_z1, rtol=1e-14, atol=1e-15)
-        np.testing.assert_allclose(fast.last_z1_dot, ref.last_z1_dot, rtol=1e-14, atol=1e-15)
-        if hasattr(ref, "d_hat"):
-            np.testing.assert_allclose(fast.d_hat, ref.d_hat, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(fast.z1, ref.z1, rtol=1e-14, atol=1e-15)
+        np.testing.assert_allclose(fast.z1_dot, ref.z1_dot, rtol=1e-14, atol=1e-15)
+        np.testing.assert_allclose(fast.d_hat, ref.d_hat, rtol=1e-12, atol=1e-15)
 
 
 @pytest.mark.parametrize("name", LAW_NAMES)
 def test_gains_set_in_place_take_effect_at_the_next_call(name):
-    # As AutopilotCore.set_params does: a new parameter dict, k1 and layer set on the law.
+    # As AutopilotCore.set_params does: new gains in the record, the state carries on.
     law = make(name)
     rng = np.random.default_rng(3)
     states = list(random_states(rng, 20))
@@ -151,23 +179,27 @@ def test_gains_set_in_place_take_effect_at_the_next_call(name):
     new = table.validated({"ATT_K1": 1.1, "ATT_BLAYER": 0.0, "ATT_K2": 3.0, "SMC_LAMBDA": 0.9,
                            "SMC_K": 2.0, "ATT_ZETA": 0.3, "ATT_LAMBDA1": 0.8, "ATT_H1": 2.0,
                            "ATT_H2": 0.4, "ATT_ZETA0": 0.1, "ATT_GAMMA_D": 0.7})
-    law.p = new
-    law.k1, law.layer = new["ATT_K1"], new["ATT_BLAYER"]
-    twin = LAWS[name](new)
-    if hasattr(law, "d_hat"):
-        twin.d_hat = law.d_hat.copy()  # the estimate carries on
+    law.g[0] = attitude.gains(new, name)[0]
+    twin = NumpyLaw(name, new)
+    twin.d_hat = law.d_hat  # the estimate carries on
     for args in states[10:]:
-        np.testing.assert_allclose(law.omega_dot(*args), twin.omega_dot(*args), rtol=1e-15)
+        np.testing.assert_allclose(law.omega_dot(*args), twin.omega_dot(*args), rtol=1e-12,
+                                   atol=1e-15)
 
 
-def test_each_tick_gives_new_arrays():
+def test_each_tick_gives_a_new_array():
     # Logs keep the arrays of each tick: a later tick must not change them.
     law = make("bsmc2", ATT_GAMMA_D=1.0)
     rng = np.random.default_rng(5)
     states = list(random_states(rng, 2))
-    out, d_hat = law.omega_dot(*states[0]), law.d_hat
-    kept = out.copy(), d_hat.copy()
+    out = law.omega_dot(*states[0])
+    kept = out.copy()
     law.omega_dot(*states[1])
-    assert law.d_hat is not d_hat
-    np.testing.assert_array_equal(out, kept[0])
-    np.testing.assert_array_equal(d_hat, kept[1])
+    np.testing.assert_array_equal(out, kept)
+
+
+def test_law_names_are_the_parameter_tables():
+    assert set(attitude.LAWS) == set(table.CONTROLLERS)
+    for code, name in enumerate(table.CONTROLLERS):
+        assert attitude.law_name(attitude.gains(table.validated({"CTRL_LAW": code}), name)) \
+            == name

@@ -7,8 +7,14 @@ import math
 import numpy as np
 import pytest
 
+from airship.physics import dynamics as D
 from airship.physics import vehicle as V
-from gcs_tools.sim import fly, metrics
+from autopilot.control.allocation import solve_wls
+from autopilot.control.core import AutopilotCore
+from gcs_tools.sim import fly, measure
+from gcs_tools.studies.metrics import metrics
+from params import table
+from sitl.plant import Plant
 from sitl.scenarios import get_scenario
 
 
@@ -91,16 +97,11 @@ def test_loss_of_control_is_detected_and_the_run_ends_cleanly():
     assert m["saturated_fraction"] > 0.5
 
 
-def _core_in_flight(scenario: str, scale: float, ticks: int):
-    """A DO-BSMC2 core and its plant (paper-dt) after ``ticks`` ticks of ``scenario``."""
-    from autopilot.control.core import AutopilotCore
-    from gcs_tools.sim import measure
-    from params import table
-    from sitl.plant import Plant
-
+def _core_in_flight(scenario: str, scale: float, ticks: int, profile=V.PAPER_DT):
+    """A DO-BSMC2 core and its plant after ``ticks`` ticks of ``scenario``."""
     sc = get_scenario(scenario, disturbance_scale=scale)
-    plant = Plant(V.PAPER_DT, sc.env, sc.x0)
-    core = AutopilotCore(V.PAPER_DT, table.load_set("do-bsmc2"), sc.reference)
+    plant = Plant(profile, sc.env, sc.x0)
+    core = AutopilotCore(profile, table.load_set("do-bsmc2"), sc.reference)
     for _ in range(ticks):
         plant.step(core.step(measure(plant)))
     return core, plant
@@ -108,78 +109,84 @@ def _core_in_flight(scenario: str, scale: float, ticks: int):
 
 def test_a_gain_change_takes_effect_at_the_next_tick_and_keeps_the_estimates():
     core, plant = _core_in_flight("I", 0.01, 500)
-    f_hat, d_hat = core.ndo.f_hat.copy(), core.law.d_hat.copy()
-    values = dict(core.params, VEL_K3=1.0)
+    before = core.estimates
+    assert np.abs(before.f_hat).max() > 0.0 and np.abs(before.d_hat).max() > 0.0
+    values = dict(core.params, VEL_K3=1.0, VEL_ACC_MAX=0.2)
     core.set_params(values)
     assert core.params["VEL_K3"] == 1.0
-    np.testing.assert_array_equal(core.ndo.f_hat, f_hat)
-    np.testing.assert_array_equal(core.law.d_hat, d_hat)
+    after = core.estimates
+    np.testing.assert_array_equal(after.f_hat, before.f_hat)
+    np.testing.assert_array_equal(after.d_hat, before.d_hat)
     with pytest.raises(ValueError, match="VEL_K3"):
         core.set_params(dict(values, VEL_K3=-1.0))
     assert core.params["VEL_K3"] == 1.0  # a refused set changes nothing
+    # The next tick flies the new gain: the same tick with the old one asks for another force.
+    twin, _ = _core_in_flight("I", 0.01, 500)
+    m = measure(plant)
+    core.step(m)
+    twin.step(m)
+    assert not np.array_equal(core.last.demand, twin.last.demand)
 
 
 @pytest.mark.parametrize("profile", [V.PAPER, V.PAPER_DT], ids=lambda p: p.name)
-def test_the_compiled_tick_keeps_allocator_observer_and_log_consistent(profile):
-    from airship.physics import dynamics as D
-    from autopilot.control.core import ALLOC_ROWS, AutopilotCore
-    from gcs_tools.sim import measure
-    from params import table
-    from sitl.plant import Plant
-
-    sc = get_scenario("III", disturbance_scale=0.0127)
-    plant = Plant(profile, sc.env, sc.x0)
-    core = AutopilotCore(profile, table.load_set("do-bsmc2"), sc.reference)
-    for _ in range(300):
-        m = measure(plant)
-        prev = core.act.copy()
-        cmd = core.step(m)
-        plant.step(cmd)
-    # The allocation problem is the one linearised about the previous command.
+def test_each_tick_logs_its_allocation_problem_and_result(profile):
+    core, plant = _core_in_flight("III", 0.0127, 300, profile)
+    m = measure(plant)
+    prev = core.act
+    cmd = core.step(m)
+    log = core.last
+    # The allocation problem is the one linearised about the previous command (rows X, Z,
+    # L, M, N; one thrust column when the thrusts are equal).
     qbar = 0.5 * profile.rho * m.airspeed**2
-    jac = D.control_jacobian(prev, qbar, profile)[ALLOC_ROWS]
+    jac = D.control_jacobian(prev, qbar, profile)[[0, 2, 3, 4, 5]]
     if not profile.diff_thrust:
         jac = np.column_stack([jac[:, 0] + jac[:, 1], jac[:, 2:]])
-    np.testing.assert_array_equal(core._B, jac)
-    # The allocator's result and warm start are the command.
-    res = core.alloc.last
+    np.testing.assert_array_equal(log.B, jac)
+    # The result is the command, inside its bounds, and the WLS optimum of the problem.
     if profile.diff_thrust:
-        np.testing.assert_array_equal(res.u, cmd)
+        np.testing.assert_array_equal(log.u, cmd)
     else:
         assert cmd[0] == cmd[1]
-        np.testing.assert_array_equal(res.u, cmd[[0, 2, 3, 4, 5, 6]])
-    np.testing.assert_array_equal(core.alloc._u, res.u)
-    np.testing.assert_array_equal(res.residual, core._B @ res.u - core._v)
-    lo, hi = core._box[0], core._box[1]
-    assert np.all(lo <= res.u) and np.all(res.u <= hi)
-    # The log, and the observer's record of the commands.
-    log = core.last
-    assert log.cmd is cmd and core.act is cmd
-    np.testing.assert_array_equal(log.achieved, D.f_control(cmd, qbar, core.P))
-    np.testing.assert_allclose(core.ndo._g_u, core.Minv @ log.achieved, rtol=1e-12, atol=1e-15)
-    np.testing.assert_array_equal(log.f_hat, core.ndo.f_hat)
-    assert log.f_hat is not core.ndo.f_hat
-    assert abs(log.demand[1]) <= 1e-9 * np.abs(log.demand).max()  # no side force demanded
+        np.testing.assert_array_equal(log.u, cmd[[0, 2, 3, 4, 5, 6]])
+    assert np.all(log.lo <= log.u) and np.all(log.u <= log.hi)
+    w_u, w_v = core.allocation_weights
+    cold = solve_wls(log.B, log.v, log.lo, log.hi, log.u_p, w_u, w_v,
+                     gamma=core.params["ALLOC_GAMMA"], max_iter=core.params["ALLOC_ITER"])
+    np.testing.assert_allclose(cold.u, log.u, rtol=1e-9, atol=1e-9 * np.abs(log.hi).max())
+    # The log: the force the command gives, the estimate, no side force asked for.
+    np.testing.assert_array_equal(log.achieved, D.f_control(cmd, qbar, V.pack(profile)))
+    np.testing.assert_array_equal(log.f_hat, core.estimates.f_hat)
+    assert abs(log.demand[1]) <= 1e-9 * np.abs(log.demand).max()
     c = cmd.tolist()
     tilt = min(profile.tilt_max, math.radians(core.params["ALLOC_TILT_MAX"]))
     assert log.saturated == (max(c[0], c[1]) >= profile.thrust_max
                              or min(c[0], c[1]) <= profile.thrust_min or abs(c[2]) >= tilt
                              or max(map(abs, c[3:])) >= profile.surf_max)
+    # A tick's log is its own: the next tick leaves it alone.
+    kept = log.cmd.copy(), log.f_hat.copy()
+    core.step(measure(plant))
+    np.testing.assert_array_equal(log.cmd, kept[0])
+    np.testing.assert_array_equal(log.f_hat, kept[1])
 
 
-def test_a_law_or_weight_change_mid_flight_makes_a_new_law_or_allocator():
-    from gcs_tools.sim import measure
-
+def test_a_law_or_weight_change_mid_flight_starts_the_law_or_the_warm_start_afresh():
     core, plant = _core_in_flight("III", 0.0127, 200)
-    law, alloc = core.law, core.alloc
+    assert core.law == "bsmc2" and np.abs(core.estimates.d_hat).max() > 0.0
     core.set_params(dict(core.params, CTRL_LIMIT=0, ALLOC_MU_STEP=0.01))
-    assert core.law is law and core.alloc is alloc
+    assert core.law == "bsmc2" and np.abs(core.estimates.d_hat).max() > 0.0
     core.set_params(dict(core.params, CTRL_LAW=1, ALLOC_W_X=2e5))
-    assert core.law is not law and core.law.name == "smc"
-    assert core.alloc is not alloc and core.alloc.last is None
+    assert core.law == "smc"
+    np.testing.assert_array_equal(core.estimates.d_hat, np.zeros(3))
+    # The weights changed: the next solve is a cold one with the new weights.
+    cmd = core.step(measure(plant))
+    log = core.last
+    w_u, w_v = core.allocation_weights
+    assert w_v[0] == 1.0 / 2e5
+    cold = solve_wls(log.B, log.v, log.lo, log.hi, log.u_p, w_u, w_v,
+                     gamma=core.params["ALLOC_GAMMA"], max_iter=core.params["ALLOC_ITER"])
+    np.testing.assert_array_equal(cold.u, log.u)
+    assert cold.iterations == log.iterations
     for _ in range(200):
-        cmd = core.step(measure(plant))
         plant.step(cmd)
+        cmd = core.step(measure(plant))
         assert np.all(np.isfinite(cmd))
-    np.testing.assert_array_equal(core.alloc.last.u, cmd)
-    assert alloc.last is not core.alloc.last

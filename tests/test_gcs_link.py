@@ -85,7 +85,7 @@ def test_a_set_that_cannot_be_saved_is_in_force_and_says_so(link):
 
 def test_states_no_field_can_carry_do_not_stop_the_link(link):
     v, gcs, g, pump, _ = link
-    v.last_m = cruising(t=5e6, down=-3e6, speed=1e4)
+    v.observe(cruising(t=5e6, down=-3e6, speed=1e4))
     got = pump(1.5)
     assert any(m.get_type() == "HEARTBEAT" for m in got)
     ack = g.command(d.MAV_CMD_REQUEST_MESSAGE, d.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)
@@ -121,7 +121,7 @@ def test_commands_for_another_component_are_not_ours(link):
 
 def test_stream_rates_can_be_set_before_any_sensor_data(link):
     v, gcs, g, pump, _ = link
-    assert v.last_m is None
+    assert v.measurement is None
     ack = g.command(d.MAV_CMD_SET_MESSAGE_INTERVAL, d.MAVLINK_MSG_ID_ATTITUDE, 100_000)
     assert ack.result == d.MAV_RESULT_ACCEPTED
     ack = g.command(d.MAV_CMD_REQUEST_MESSAGE, d.MAVLINK_MSG_ID_ATTITUDE)
@@ -138,9 +138,9 @@ def test_auto_with_nothing_left_to_fly_falls_back_to_hold(link):
                    MissionItem(command=DO_CHANGE_SPEED, frame=2, param1=1, param2=15, param3=-1)])
     m = cruising()
     v.step(m)
-    assert v.set_mode(AUTO)[0] and v.arm()[0]
+    assert v.set_mode(AUTO).ok and v.arm().ok
     assert v.set_current(1)
-    v.step(m)
+    gcs.say(v.step(m).said)  # what the autopilot's loop does with a tick's messages
     pump()
     assert v.mode == 6 and any("no position item left to fly; HOLD" in t for t in g.texts)
     assert np.linalg.norm(v.reference.sample(10.0)[1]) > 15.0  # circling, not at rest
@@ -154,9 +154,13 @@ def test_set_current_to_the_item_being_flown_flies_it_afresh(link):
     v.set_mission([item_at([0.0, 0.0, -20000.0], home), item_at([5000.0, 0.0, -20000.0], home)])
     m = cruising()
     v.step(m)
-    assert v.set_mode(AUTO)[0] and v.arm()[0]
+    assert v.set_mode(AUTO).ok and v.arm().ok
     v.step(m)
-    assert not v._fresh_reference
+    flown = v.reference
+    v.step(m)
+    assert v.reference is flown
     ack = g.command(d.MAV_CMD_DO_SET_MISSION_CURRENT, float(v.mission_current))
-    assert ack.result == d.MAV_RESULT_ACCEPTED and v._fresh_reference
+    assert ack.result == d.MAV_RESULT_ACCEPTED
+    v.step(m)
+    assert v.reference is not flown  # the same item, flown afresh
     assert g.command(d.MAV_CMD_DO_SET_MISSION_CURRENT, 7.0).result == d.MAV_RESULT_DENIED

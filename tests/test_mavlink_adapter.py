@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import timeit
 
@@ -11,6 +10,7 @@ import pytest
 
 from airship.physics import frames
 from airship.io import mavlink as M
+from airship.physics.state import SENSOR_FIELDS, Measurement
 from airship.mission import geodesy as geo
 from airship.physics.constants import EARTH_RADIUS_M
 from airship.physics.constants import DEG
@@ -167,19 +167,16 @@ def test_fast_sensor_path_equals_real_encode_decode_bit_for_bit():
     for s in cases:
         real, _ = full_sensor_path(s, tx, rx)
         fast = M.wire_round_trip_measurement(**s)
-        for f in dataclasses.fields(M.SensorPacket):
-            assert bits(getattr(fast, f.name)) == bits(getattr(real, f.name)), f.name
+        assert bits(fast.values) == bits(real.values)
+        for name in SENSOR_FIELDS:
+            assert bits(getattr(fast, name)) == bits(getattr(real, name)), name
     assert rx.bad == 0
 
 
-def test_sensor_packet_has_exactly_the_measurement_fields():
-    from autopilot.control.core import Measurement
-
-    names = [f.name for f in dataclasses.fields(Measurement)]
-    assert [f.name for f in dataclasses.fields(M.SensorPacket)] == names
-    pkt = M.wire_round_trip_measurement(**random_state(np.random.default_rng(4)))
-    m = Measurement(**pkt.as_dict())
-    assert m.p_n is pkt.p_n and m.t == pkt.t
+def test_the_wire_delivers_the_autopilots_measurement():
+    m = M.wire_round_trip_measurement(**random_state(np.random.default_rng(4)))
+    assert type(m) is Measurement and m.t == m.values[0]
+    assert np.shares_memory(m.p_n, m.values)
 
 
 @pytest.mark.parametrize("field,value", [
@@ -400,8 +397,7 @@ def test_random_corruption_of_sensor_datagrams():
         assert all(bytes(m.get_msgbuf()) in frames_ for m in msgs)  # nothing corrupt accepted
         pkt = M.decode_sensors(msgs)
         if pkt is not None:
-            assert all(bits(getattr(pkt, f.name)) == bits(getattr(original, f.name))
-                       for f in dataclasses.fields(M.SensorPacket))
+            assert bits(pkt.values) == bits(original.values)
 
 
 def test_unknown_message_id_is_dropped():

@@ -15,7 +15,6 @@ import time
 
 from mavsdk_driver import Station, from_raw, to_raw, within
 
-from airship.io import mavlink as mav
 from airship.mission import geodesy as geo
 from airship.mission.items import MissionItem
 from airship.mission.wpl import helix_mission

@@ -23,7 +23,7 @@ from autopilot.link.missions import MissionServer
 
 D = mav.dialect
 GCS = (255, 190)       # MAVProxy / pymavlink scripts
-MAVSDK = (245, 190)    # interop.md: MAVSDK's ids
+MAVSDK = (245, 190)    # docs/ground-stations.md: MAVSDK's ids
 HOME = geo.Home(47.0, 8.0, 500.0)
 A = D.MAV_MISSION_ACCEPTED
 

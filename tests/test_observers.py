@@ -6,14 +6,47 @@ import numpy as np
 import pytest
 
 from airship.physics import dynamics as D
+from airship.physics import frames
 from airship.physics import vehicle as V
 from airship.analysis.trim import TrimRequest, flight_state, trim
-from autopilot.control.observers import DisturbanceObserver, WindObserver
+from autopilot.control import observers
 from params import table
 from sitl.environment import Environment, Gust
 from sitl.plant import Plant
 
 F_INJECTED = np.array([0.004, -0.005, 0.004, 0.0005, 0.001, 0.001])
+
+
+class DisturbanceObserver:
+    """The compiled NDO block with its gains and state, as the control tick runs it."""
+
+    def __init__(self, gains):
+        self.L = np.asarray(gains, dtype=float)
+        self.s = np.zeros(1, observers.NDO_STATE)
+
+    def correct(self, dt, nu, f_model) -> np.ndarray:
+        observers.ndo_correct(self.L, self.s[0], dt, np.asarray(nu, float),
+                              np.asarray(f_model, float))
+        return self.f_hat
+
+    def record(self, g_u) -> None:
+        observers.ndo_record(self.s[0], np.asarray(g_u, float))
+
+    @property
+    def f_hat(self) -> np.ndarray:
+        return self.s[0]["f_hat"].copy()
+
+
+class WindObserver:
+    """The compiled wind observer block with its gains and state."""
+
+    def __init__(self, l_xi, l_w):
+        self.g = np.array([(l_xi, l_w, True)], dtype=observers.WIND_GAINS)
+        self.s = np.zeros(1, observers.WIND_STATE)
+
+    def update(self, dt, xi, v_air_n) -> np.ndarray:
+        return np.array(observers.wind_update(self.g[0], self.s[0], dt, np.asarray(xi, float),
+                                              np.asarray(v_air_n, float)))
 
 
 def trimmed_plant(env):
@@ -70,7 +103,6 @@ def test_wind_observer_tracks_a_gust():
         x = plant.x
         va, alpha, beta = plant.air_data()
         ca, sa, cb, sb = np.cos(alpha), np.sin(alpha), np.cos(beta), np.sin(beta)
-        from airship.physics import frames
         r = frames.rotation_matrix(x[3:7])
         v_air_n = r @ (va * np.array([ca * cb, sb, sa * cb]))
         est.append(wobs.update(plant.dt, x[:3].copy(), v_air_n).copy())
@@ -84,18 +116,18 @@ def test_wind_observer_tracks_a_gust():
     assert np.max(np.abs(est[-1] - truth[-1])) < 0.5
 
 
-def test_estimates_are_new_arrays_each_tick_and_gains_change_in_place():
-    # Logs keep each tick's estimate; a gain change keeps the estimate and acts from the next
-    # tick, with the update of eq. (13) over the step.
+def test_the_update_is_exact_over_the_tick_and_gains_change_in_place():
+    # A gain change keeps the estimate and acts from the next tick, with the update of
+    # eq. (13) over the step.
     rng = np.random.default_rng(2)
     dt = 0.01
     ndo = DisturbanceObserver([1.0] * 6)
-    kept, prev = [], None
+    prev = None
     for k in range(6):
         nu, f, g_u = rng.normal(size=6), rng.normal(size=6), rng.normal(size=6)
         if k == 3:
             ndo.L = np.array([0.5, 0.1, 2.0, 0.0, 3.0, 0.2])
-        before = ndo.f_hat.copy()
+        before = ndo.f_hat
         est = ndo.correct(dt, nu, f)
         if prev is not None:
             nu0, f0, g_u0 = prev
@@ -104,13 +136,19 @@ def test_estimates_are_new_arrays_each_tick_and_gains_change_in_place():
             np.testing.assert_allclose(est, want, rtol=1e-13, atol=1e-15)
         else:
             np.testing.assert_array_equal(est, before)
-        kept.append((est, est.copy()))
         ndo.record(g_u)
         prev = nu, f, g_u
-    assert all(np.array_equal(a, b) for a, b in kept)
-    wobs = WindObserver(1.0, 0.75)
-    kept = []
-    for _ in range(5):
-        v_w = wobs.update(dt, rng.normal(size=3), rng.normal(size=3))
-        kept.append((v_w, v_w.copy()))
-    assert all(np.array_equal(a, b) for a, b in kept)
+
+
+def test_the_wind_observer_is_eqs_70_71_over_the_tick():
+    rng = np.random.default_rng(4)
+    dt, l_xi, l_w = 0.01, 1.0, 0.75
+    wobs = WindObserver(l_xi, l_w)
+    xi0 = rng.normal(size=3)
+    xi_hat, v_w = xi0.copy(), np.zeros(3)
+    for k in range(5):
+        xi = xi0 if k == 0 else rng.normal(size=3)
+        v_air = rng.normal(size=3)
+        err = xi - xi_hat
+        xi_hat, v_w = xi_hat + dt * (v_air + l_xi * err + v_w), v_w + dt * l_w * err
+        np.testing.assert_allclose(wobs.update(dt, xi, v_air), v_w, rtol=1e-14, atol=1e-15)

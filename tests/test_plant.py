@@ -1,8 +1,7 @@
-"""Invariants and closed-form oracles of the 6-DOF plant (spec sections 3-6)."""
+"""Invariants and closed-form oracles of the 6-DOF plant (docs/spec §3-6)."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -82,7 +81,7 @@ def test_mass_matrix_symmetric_positive_definite():
         np.testing.assert_array_equal(m, m.T)
         eig = np.linalg.eigvalsh(m)
         assert eig.min() > 5e4
-        assert eig.min() == pytest.approx(5.4e4, rel=0.05)  # spec section 3
+        assert eig.min() == pytest.approx(5.4e4, rel=0.05)  # docs/spec/vehicle.md §3
 
 
 def test_quaternion_stays_unit_and_kinematics_match_finite_differences():
@@ -166,6 +165,28 @@ def test_roll_pendulum_period():
     assert period == pytest.approx(predicted, rel=0.02)
 
 
+def paper_control_matrix(qbar: float, profile) -> np.ndarray:
+    """B of paper eq. (10) with the rudder side force, 6 x n_virtual, the oracle of f_control.
+
+    Columns ``[T_x, T_z, d_eL, d_eR, d_rU, d_rB]`` and, with differential thrust,
+    ``T_d = (T_p - T_s) cos mu`` with N += d_y T_d. Rows X, Y, Z, L, M, N. It leaves out the
+    small roll moment of tilted differential thrust, which the plant has.
+    """
+    qb = qbar
+    b = np.zeros((6, profile.n_virtual))
+    b[0, 0] = 1.0
+    b[2, 1] = 1.0
+    b[4, 0], b[4, 1] = profile.d_z, -profile.d_x
+    b[1, 4] = b[1, 5] = qb * profile.c_y
+    b[2, 2] = b[2, 3] = qb * profile.c_z
+    b[3, 2:6] = qb * profile.c_l * np.array([1.0, -1.0, 1.0, -1.0])
+    b[4, 2] = b[4, 3] = qb * profile.c_m
+    b[5, 4] = b[5, 5] = qb * profile.c_n
+    if profile.diff_thrust:
+        b[5, 6] = profile.d_y
+    return b
+
+
 def test_control_forces_match_the_control_matrix():
     rng = np.random.default_rng(5)
     for prof in V.PROFILES.values():
@@ -181,7 +202,7 @@ def test_control_forces_match_the_control_matrix():
             virt = [tsum * math.cos(mu), -tsum * math.sin(mu), *surf]
             if prof.diff_thrust:
                 virt.append((tp - ts) * math.cos(mu))
-            want = D.control_matrix(qbar, prof) @ np.array(virt)
+            want = paper_control_matrix(qbar, prof) @ np.array(virt)
             want[3] += prof.d_y * (tp - ts) * math.sin(mu)  # tilted differential thrust
             np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-6)
 
@@ -328,7 +349,10 @@ def test_disturbance_and_uncertainty_reach_the_plant():
     force_nom, fa, _, alpha = D.body_forces(p2.x, p2.act, np.zeros(3), np.zeros(3), p2.P)
     assert alpha == 0.0 and fa[0] < 0.0
     dx = p2.M @ (p2.derivatives()[S.NU] - xd0[S.NU])
-    np.testing.assert_allclose(dx, (E.uncertainty_factors(0.0) - 1.0) * np.array(fa),
+    # Paper eq. (67) written out: 1.3 + 0.5 alpha on X, Y; 1.3 - 0.5 alpha on Z; 0.7 - 0.5 alpha
+    # on L, M, N (here alpha = 0).
+    factors = np.array([1.3, 1.3, 1.3, 0.7, 0.7, 0.7])
+    np.testing.assert_allclose(dx, (factors - 1.0) * np.array(fa),
                                rtol=1e-9, atol=1e-6)
 
 
@@ -346,144 +370,6 @@ def test_bad_environment_and_plant_arguments_are_refused():
 
 
 # ---------------------------------------------------------------------------------------------
-# The compiled fast paths of the plant and the in-process harness equal the step-by-step
-# reference to the bit (tests/test_lockstep.py relies on it: SITL and harness must agree).
-
-
-def _bits(a) -> bytes:
-    return np.asarray(a, dtype=np.float64).tobytes()
-
-
-def _reference_sensors(plant):
-    """Plant.sensors() and Plant.wind() as they were written before the compiled sense."""
-    from sitl.plant import gust_started
-
-    x, t = plant.x, plant.t
-    vw, _, _ = E.wind(x[S.X_AIR], plant.E, plant.turb, t, gust_started(t, plant.E))
-    vwb = frames.to_body(frames.rotation(x[3:7]), np.array(vw))
-    va, _, alpha, beta = D.air_data(x[7] - vwb[0], x[8] - vwb[1], x[9] - vwb[2], plant.P)
-    return (x[S.PN].copy(), x[S.QUAT].copy(), x[S.VB].copy(), x[S.WB].copy(), va, alpha,
-            beta), np.array(vw)
-
-
-def _fast_path_flight(n=700):
-    sc = get_scenario("III", disturbance_scale=0.2, gust_start=1.0, turbulence_seed=5)
-    rng = np.random.default_rng(21)
-    cmds = trim_command() + rng.normal(size=(n, D.N_ACT)) * [300, 300, 0.3, 0.2, 0.2, 0.2, 0.2]
-    cmds[::37, 3] = math.nan  # a non-finite channel holds that actuator
-    return sc, cmds
-
-
-def test_step_and_sense_equal_the_step_by_step_reference_bit_for_bit():
-    from sitl.plant import N_SENSE, rk4_step
-
-    sc, cmds = _fast_path_flight()
-    a = Plant(V.PAPER_DT, sc.env, sc.x0, act0=trim_command())  # Plant.step_sense
-    b = Plant(V.PAPER_DT, sc.env, sc.x0, act0=trim_command())  # Plant.step
-    x, act = sc.x0.copy(), trim_command()                      # reference arithmetic
-    out = np.empty(N_SENSE)
-    assert a.sense(out)
-    for k, c in enumerate(cmds):
-        x_prev = b.x
-        act = actuator_step(act, c, a.dt, a.P)
-        x = rk4_step(k * a.dt, x, act, a.dt, a.P, a.Minv, a.E, a.turb)
-        assert a.step_sense(c, out)
-        b.step(c)
-        assert x_prev is not b.x  # a new state array every step
-        for p in (a, b):
-            assert _bits(p.x) == _bits(x) and _bits(p.act) == _bits(act)
-        assert a.steps == b.steps == k + 1 and a.t == b.t
-        ref, vw = _reference_sensors(a)
-        assert _bits(np.concatenate(ref[:4])) == _bits(out[:13])
-        assert _bits(ref[4:]) == _bits(out[13:16]) and _bits(vw) == _bits(out[16:19])
-        if k % 50 == 0:
-            got = a.sensors()
-            assert all(_bits(g) == _bits(r) for g, r in zip(got, ref, strict=True))
-            assert all(type(g) is float for g in got[4:])
-            assert _bits(a.air_data()) == _bits(ref[4:]) and _bits(a.wind()) == _bits(vw)
-    assert a.x[S.X_AIR] > 0.0  # the gust ran
-    nan_state = sc.x0.copy()
-    nan_state[5] = math.nan
-    assert not Plant(V.PAPER_DT, sc.env, nan_state).sense(out)
-
-
-def test_harness_measure_equals_the_reference_measurement_bit_for_bit():
-    from airship.io import mavlink as M
-    from autopilot.control.core import Measurement
-    from gcs_tools import sim as H
-    sc, cmds = _fast_path_flight(300)
-    plant = Plant(V.PAPER_DT, sc.env, sc.x0, act0=trim_command())
-    assert H._M_PLAIN
-    for c in cmds:
-        plant.step(c)
-        for wire in (False, True):
-            got = H.measure(plant, wire)
-            ref = plant.sensors()
-            if wire:
-                want = Measurement(**M.wire_round_trip_measurement(M.usec(plant.t), *ref)
-                                   .as_dict())
-            else:
-                want = Measurement(plant.t, *ref)
-            assert type(got) is Measurement
-            for f in H._M_FIELDS:
-                g, w = getattr(got, f), getattr(want, f)
-                assert type(g) is type(w) and _bits(g) == _bits(w), (wire, f)
-    with pytest.raises(dataclasses.FrozenInstanceError):
-        got.t = 0.0
-
-
-def _wire_reference(v):
-    """wire_round_trip_measurement of 16 values, or None where it raises."""
-    from airship.io import mavlink as M
-    try:
-        pkt = M.wire_round_trip_measurement(1, v[0:3], v[3:7], v[7:10], v[10:13], v[13], v[14],
-                                            v[15])
-    except ValueError:
-        return None
-    return np.array([*pkt.p_n, *pkt.q, *pkt.v_b, *pkt.w_b, pkt.airspeed, pkt.alpha, pkt.beta])
-
-
-def test_compiled_sensor_rounding_equals_the_wire_bit_for_bit():
-    from airship.io import mavlink as M
-    rng = np.random.default_rng(9)
-    big = 2.0**128 - 2.0**103  # rounds to float32 infinity; the next double below does not
-    cases = [rng.normal(size=16) * scale for scale in (1e-42, 1e-6, 1.0, 1e6, 1e30) * 100]
-    for special in (-0.0, 1e-45, 3.4e38, big, np.nextafter(big, 0.0), -big, math.nan,
-                    math.inf, -math.inf, 1e39):
-        for i in (0, 6, 13, 14, 15):
-            v = rng.normal(size=16)
-            v[i] = special
-            cases.append(v)
-    refused = 0
-    for v in cases:
-        want = _wire_reference(v)
-        got = v.copy()
-        ok = M.wire_round_sensors(got)
-        assert ok == (want is not None), v
-        if ok:
-            assert _bits(got) == _bits(want)
-        else:
-            refused += 1
-    assert refused >= 25
-
-
-def test_compiled_actuator_rounding_equals_the_wire_bit_for_bit():
-    from airship.io import mavlink as M
-    tx, rx = M.Codec(1, 1), M.Codec(1, 2)
-    for profile in (V.PAPER, V.PAPER_DT, V.PHYSICAL):
-        scales = M.actuator_scales(profile)
-        rng = np.random.default_rng(10)
-        for k in range(300):
-            act = rng.normal(size=D.N_ACT) * scales * (10.0 ** rng.uniform(-42, 0.5))
-            (msg,) = rx.decode(tx.encode(M.encode_actuators(k, act, profile)))
-            _, want = M.decode_actuators(msg, profile)
-            assert _bits(M.wire_round_actuators(act, scales)) == _bits(want)
-            assert _bits(M.wire_round_trip_actuators(k, act, profile)[1]) == _bits(want)
-    for bad in (np.array([0.0, 0.0, 0.0, math.nan, 0.0, 0.0, 0.0]), np.zeros(6)):
-        with pytest.raises(ValueError):
-            M.wire_round_actuators(bad, scales)
-
-
 def test_harness_reports_a_position_error_with_the_exact_norm():
     from gcs_tools.sim import fly
     from sitl.scenarios import Scenario

@@ -14,6 +14,7 @@ import subprocess
 import sys
 import threading
 import time
+import types
 
 import numpy as np
 import pytest
@@ -99,9 +100,11 @@ def tick(t: float, nan_airspeed=False):
     m = Measurement(t, p, q, np.array([18.0, 0.1, 0.0]), np.array([0.0, 0.0, 0.1]),
                     math.nan if nan_airspeed else 18.2, 0.02, -0.01)
     eta = np.array([0.0, 0.0, yaw])
-    log = TickLog(t, p + np.array([1.0, -2.0, 2.0]), eta, eta + 0.01, np.arange(6) * 0.1,
-                  np.full(3, 0.01), np.array([1.0, 2.0, 0.0]), np.arange(6.0) * 100,
-                  np.arange(6.0) * 90, t > 5.0, np.array([300.0, 310.0, 0.1, 0, 0, 0.05, 0.05]))
+    log = TickLog.of(t=t, p_r=p + np.array([1.0, -2.0, 2.0]), eta=eta, eta_d=eta + 0.01,
+                     f_hat=np.arange(6) * 0.1, d_hat=np.full(3, 0.01),
+                     v_w_hat=np.array([1.0, 2.0, 0.0]), demand=np.arange(6.0) * 100,
+                     achieved=np.arange(6.0) * 90, saturated=t > 5.0,
+                     cmd=np.array([300.0, 310.0, 0.1, 0, 0, 0.05, 0.05]))
     return m, log
 
 
@@ -205,8 +208,9 @@ def test_decimation_in_simulated_time_and_the_cost_of_a_tick_with_nothing_due():
         tel.publish(0.0, m, log, status, {})
         assert tel.stats["published"]["state"] == 101
         # A bad input is counted, never raised into the control loop; other topics go on.
-        bad = Measurement(10.5, np.zeros(2), np.array([1.0, 0, 0, 0]), np.zeros(3), np.zeros(3),
-                          18.0, 0.0, 0.0)
+        bad = types.SimpleNamespace(t=10.5, p_n=np.zeros(2), q=np.array([1.0, 0, 0, 0]),
+                                    v_b=np.zeros(3), w_b=np.zeros(3), airspeed=18.0, alpha=0.0,
+                                    beta=0.0)  # a position of the wrong shape
         tel.publish(10.5, bad, log, status, {})
         assert tel.stats["errors"] == 1 and "tracking_error" in tel.stats["last_error"]
         assert tel.stats["published"]["reference"] == 102
@@ -301,7 +305,7 @@ def test_record_process_gets_every_topic_at_its_rate_and_loads_back(tmp_path):
     assert np.all(np.abs(data["sitl/disturbance"]["uncertainty"][:, 0]) > 0)  # scenario II
     assert data["sitl/state"]["p_n"][0, 2] == -20000.0
     # The layout plots and metrics read.
-    from gcs_tools.sim import metrics
+    from gcs_tools.studies.metrics import metrics
 
     flight = T.RecordedFlight(out, controller="telemetry")
     a = flight.arrays()

@@ -7,13 +7,12 @@ import math
 import numpy as np
 
 from airship.physics import frames
-from airship.io import mavlink as mav
 from airship.mission import geodesy as geo
 from airship.mission import wpl as mf
 from airship.physics import vehicle as V
 from airship.mission.items import item_at
 from autopilot.control.core import Measurement
-from autopilot.flight.vehicle import AUTO, HOLD, MANUAL, Vehicle
+from autopilot.flight.vehicle import AUTO, HOLD, MANUAL, Say, Severity, Vehicle
 from params import table
 
 HOME = geo.Home(0.0, 0.0, 0.0)
@@ -31,15 +30,36 @@ def vehicle(**kw) -> Vehicle:
 
 def test_arming_needs_data_and_disarmed_rests():
     v = vehicle()
-    assert v.arm() == (False, "PreArm: no sensor data from the SITL")
-    assert not v.step(measurement()).any()  # disarmed: no thrust, surfaces centred
-    assert v.arm()[0] and v.armed
-    assert v.set_mode(AUTO) == (False, "AUTO refused: no mission loaded")
-    assert not v.set_mode(0)[0] and not v.set_mode(42)[0]
-    assert v.set_mode(MANUAL)[0]
+    assert v.arm() == (False, "PreArm: no sensor data from the SITL", ())
+    assert not v.step(measurement()).cmd.any()  # disarmed: no thrust, surfaces centred
+    out = v.arm()
+    assert out.ok and v.armed and out.said == (Say(Severity.INFO, "Armed in HOLD"),)
+    assert v.arm() == (True, "already armed", ())
+    assert v.set_mode(AUTO) == (False, "AUTO refused: no mission loaded", ())
+    assert not v.set_mode(0).ok and not v.set_mode(42).ok
+    assert v.set_mode(MANUAL) == (True, "MANUAL", (Say(Severity.INFO, "Mode MANUAL"),))
     v.set_manual(0.0, 500.0, 0.0)
-    cmd = v.step(measurement(0.01))
+    cmd = v.step(measurement(0.01)).cmd
     assert cmd[0] == cmd[1] == 0.5 * V.PAPER_DT.thrust_max
+    assert v.disarm().said == (Say(Severity.INFO, "Disarmed"),) and v.disarm().said == ()
+
+
+def test_a_new_simulation_disarms_and_the_failsafe_says_when_it_changes():
+    v = vehicle(arm_at_first_data=True)
+    tick = v.step(measurement())
+    assert v.armed and tick.said == (Say(Severity.INFO, "Armed in HOLD"),)
+    said = v.new_simulation(0.0)
+    assert not v.armed and [s.severity for s in said] == [Severity.INFO, Severity.WARNING]
+    assert v.set_failsafe(True, "quiet") == (Say(Severity.CRITICAL, "quiet"),)
+    assert v.set_failsafe(True, "still quiet") == ()
+    assert v.set_failsafe(False, "back") == (Say(Severity.NOTICE, "back"),)
+
+
+def test_the_severities_are_mavlinks():
+    from airship.io import mavlink as mav
+
+    for s in Severity:
+        assert s == getattr(mav.dialect, "MAV_SEVERITY_" + s.name)
 
 
 def test_hold_circles_through_the_present_position_along_the_course():
@@ -69,15 +89,18 @@ def test_a_mission_ends_circling_at_speed_and_reports_only_its_own_items():
     v = vehicle()
     v.set_mission(items)
     v.step(measurement())
-    assert v.set_mode(AUTO)[0] and v.arm()[0]
+    assert v.set_mode(AUTO).ok and v.arm().ok
+    reached = []
     for k in range(3):
-        v.step(measurement(0.01 * k))
+        reached += v.step(measurement(0.01 * k)).reached
     ref = v.reference
     t_last = max(t for t, seq in ref.passages if seq == 2)
     for t in np.linspace(t_last, t_last + 2000.0, 50):
         assert np.linalg.norm(ref.sample(t)[1]) > 19.0  # no braking to rest at the end
-    v._progress(t_last + 3000.0)
-    assert v.reached == [0, 1, 2] and v.mission_current == 2
+    # Flown on to past the last item: each item is reached once, in order, and the end
+    # orbit's is not reported.
+    reached += v.step(measurement(t_last + 3000.0)).reached
+    assert reached == [0, 1, 2] and v.mission_current == 2
 
 
 def test_the_loiter_form_ends_on_its_own_circle():

@@ -1,4 +1,4 @@
-"""Actuator authority against a disturbance (spec section 6, "Authority check").
+"""Actuator authority against a disturbance (docs/spec/scenarios.md §6, "Authority check").
 
 Two questions, both answered from the model alone:
 

@@ -40,7 +40,6 @@ import math
 import operator
 import os
 import struct
-from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
@@ -48,7 +47,9 @@ from pymavlink.dialects.v20 import ardupilotmega as dialect
 
 from airship.physics import frames
 from airship.mission.geodesy import HOME_ORIGIN, Home, clip_int, global_from_local
+from airship.physics import state as S
 from airship.physics.constants import DEG
+from airship.physics.state import Measurement
 from airship.physics.dynamics import N_ACT
 from airship.physics.vehicle import VehicleProfile
 
@@ -329,30 +330,6 @@ def _vec(a, n: int, name: str) -> list:
 # SITL -> autopilot: sensors.
 
 
-@dataclass(frozen=True)
-class SensorPacket:
-    """What the autopilot receives per step: the fields of ``autopilot.control.core.Measurement``.
-
-    t in s (time_usec / 1e6); p_n (3,) m NED; q (4,) body to NED, scalar first, as sent (not
-    renormalised); v_b (3,) m/s inertial velocity in body axes; w_b (3,) rad/s; airspeed m/s;
-    alpha, beta rad. Arrays are float64 holding float32 values.
-    """
-
-    t: float
-    p_n: np.ndarray
-    q: np.ndarray
-    v_b: np.ndarray
-    w_b: np.ndarray
-    airspeed: float
-    alpha: float
-    beta: float
-
-    def as_dict(self) -> dict:
-        """The fields by name (``Measurement(**packet.as_dict())``), arrays not copied."""
-        return {"t": self.t, "p_n": self.p_n, "q": self.q, "v_b": self.v_b, "w_b": self.w_b,
-                "airspeed": self.airspeed, "alpha": self.alpha, "beta": self.beta}
-
-
 def _sensor_values(p_n, q, v_b, w_b, airspeed, alpha, beta) -> tuple[list, bytes]:
     """The 16 float32 wire values (angles in deg) as float64, validated, and their packing."""
     vals = [*_vec(p_n, 3, "p_n"), *_vec(q, 4, "q"), *_vec(v_b, 3, "v_b"), *_vec(w_b, 3, "w_b"),
@@ -366,13 +343,10 @@ def _sensor_values(p_n, q, v_b, w_b, airspeed, alpha, beta) -> tuple[list, bytes
     return vals, packed
 
 
-def _packet(time_usec: int, v) -> SensorPacket:
-    """The packet from the 16 wire values (ODOMETRY order, airspeed, AOA deg, SSA deg)."""
-    return SensorPacket(
-        t=time_usec / 1e6,
-        p_n=np.array(v[0:3]), q=np.array(v[3:7]), v_b=np.array(v[7:10]), w_b=np.array(v[10:13]),
-        airspeed=v[13], alpha=v[14] * DEG, beta=v[15] * DEG,
-    )
+def _measurement(time_usec: int, v) -> Measurement:
+    """The measurement of the 16 wire values (ODOMETRY order, airspeed, AOA deg, SSA deg):
+    float64 holding float32 values, the quaternion as sent (not renormalised)."""
+    return Measurement.of(np.array([time_usec / 1e6, *v[0:14], v[14] * DEG, v[15] * DEG]))
 
 
 def encode_sensors(time_usec: int, p_n, q, v_b, w_b, airspeed: float, alpha: float,
@@ -412,8 +386,8 @@ def encode_sensors(time_usec: int, p_n, q, v_b, w_b, airspeed: float, alpha: flo
     return [odometry, aoa_ssa, air, state]
 
 
-def decode_sensors(messages) -> SensorPacket | None:
-    """The sensor packet in ``messages`` (one datagram's decode), or None.
+def decode_sensors(messages) -> Measurement | None:
+    """The measurement in ``messages`` (one datagram's decode), or None.
 
     Uses the last ODOMETRY with frame LOCAL_NED / child BODY_FRD, the last AOA_SSA (which must
     carry the same time_usec) and the last AIRSPEED. None when one is missing, the times
@@ -438,39 +412,39 @@ def decode_sensors(messages) -> SensorPacket | None:
          air.airspeed, aoa_ssa.AOA, aoa_ssa.SSA]
     if not all(map(math.isfinite, v)):
         return None
-    return _packet(o.time_usec, v)
+    return _measurement(o.time_usec, v)
 
 
 def wire_round_trip_measurement(time_usec: int, p_n, q, v_b, w_b, airspeed: float,
-                                alpha: float, beta: float) -> SensorPacket:
+                                alpha: float, beta: float) -> Measurement:
     """What the autopilot sees after encode_sensors -> Codec -> decode_sensors, fast.
 
     Same arguments and errors as :func:`encode_sensors` (no home: position travels in
-    ODOMETRY). Equal bit for bit to the real path (tested); about 6 us instead of 75-100 us.
+    ODOMETRY). Equal bit for bit to the real path (tested).
     """
     tu = _check_usec(time_usec)
     _, packed = _sensor_values(p_n, q, v_b, w_b, airspeed, alpha, beta)
-    return _packet(tu, _F_SENSORS.unpack(packed))
+    return _measurement(tu, _F_SENSORS.unpack(packed))
 
 
 @njit(cache=True)
 def wire_round_sensors(v) -> bool:
-    """In place, compiled: the 16 sensor values as :func:`wire_round_trip_measurement` gives them.
+    """In place, compiled: the sensor sample ``v`` (the ``S_*`` layout) as
+    :func:`wire_round_trip_measurement` gives it, its time left alone.
 
-    ``v`` (at least 16,) holds p_n (3), q (4), v_b (3), w_b (3), airspeed, alpha, beta (SI,
-    rad); they become their float32 wire values (angles through degrees), as float64. Returns
-    False, leaving ``v`` unspecified, where :func:`encode_sensors` raises (a non-finite value or
-    one beyond the float32 range); only entries 0..15 are touched.
+    Every value after the time becomes its float32 wire value (angles through degrees), as
+    float64. Returns False, leaving ``v`` unspecified, where :func:`encode_sensors` raises (a
+    non-finite value or one beyond the float32 range).
     """
-    v[14] = v[14] / DEG
-    v[15] = v[15] / DEG
-    for i in range(16):
+    v[S.S_ALPHA] = v[S.S_ALPHA] / DEG
+    v[S.S_BETA] = v[S.S_BETA] / DEG
+    for i in range(S.S_PN.start, S.N_SENSORS):
         x = v[i]
         if not math.isfinite(x) or abs(x) >= _F32_OVERFLOW:
             return False
         v[i] = np.float64(np.float32(x))
-    v[14] = v[14] * DEG
-    v[15] = v[15] * DEG
+    v[S.S_ALPHA] = v[S.S_ALPHA] * DEG
+    v[S.S_BETA] = v[S.S_BETA] * DEG
     return True
 
 
@@ -622,7 +596,7 @@ def wire_round_trip_actuators(time_usec: int, act, profile: VehicleProfile
 def heartbeat(custom_mode: int, armed: bool, system_status: int | None = None):
     """HEARTBEAT of the vehicle: MAV_TYPE_AIRSHIP, MAV_AUTOPILOT_GENERIC, custom mode.
 
-    Send it from component 1 (interop.md). ``system_status`` defaults to ACTIVE when armed,
+    Send it from component 1 (docs/ground-stations.md). ``system_status`` defaults to ACTIVE when armed,
     STANDBY otherwise.
     """
     if not isinstance(custom_mode, int) or not 0 <= custom_mode <= 2**32 - 1:

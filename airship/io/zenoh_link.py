@@ -451,29 +451,3 @@ class RatePublisher:
 def vec(a) -> list:
     """A vector as a list of floats."""
     return a.tolist() if isinstance(a, np.ndarray) else [float(v) for v in a]
-
-
-def wrap_angle(a: float) -> float:
-    """An angle wrapped to [-pi, pi)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def rotate(q, v) -> list:
-    """R(q) v: a body vector in NED (q scalar first, body to NED), in plain floats."""
-    q0, q1, q2, q3 = q
-    x, y, z = v
-    return [(1.0 - 2.0 * (q2 * q2 + q3 * q3)) * x + 2.0 * (q1 * q2 - q0 * q3) * y
-            + 2.0 * (q1 * q3 + q0 * q2) * z,
-            2.0 * (q1 * q2 + q0 * q3) * x + (1.0 - 2.0 * (q1 * q1 + q3 * q3)) * y
-            + 2.0 * (q2 * q3 - q0 * q1) * z,
-            2.0 * (q1 * q3 - q0 * q2) * x + 2.0 * (q2 * q3 + q0 * q1) * y
-            + (1.0 - 2.0 * (q1 * q1 + q2 * q2)) * z]
-
-
-def euler_from_quat(q) -> list:
-    """ZYX Euler angles (roll, pitch, yaw) of a unit quaternion, as airship.physics.frames does."""
-    q0, q1, q2, q3 = q
-    s = max(-1.0, min(1.0, 2.0 * (q0 * q2 - q3 * q1)))
-    return [math.atan2(2.0 * (q0 * q1 + q2 * q3), 1.0 - 2.0 * (q1 * q1 + q2 * q2)),
-            math.asin(s),
-            math.atan2(2.0 * (q0 * q3 + q1 * q2), 1.0 - 2.0 * (q2 * q2 + q3 * q3))]

@@ -1,4 +1,9 @@
-"""Reference trajectories the guidance follows (paper eq. 66)."""
+"""Reference trajectories the guidance follows (paper eq. 66).
+
+A reference is anything with ``sample(t) -> (3, 3)`` array: the rows position (m), velocity
+(m/s) and acceleration (m/s^2), NED, at time t (s): this helix, or the mission reference of
+:mod:`autopilot.control.reference`.
+"""
 
 from __future__ import annotations
 
@@ -38,13 +43,13 @@ class Helix:
         """Turn radius V_h T / (2 pi), m."""
         return self.v_h / abs(self.omega)
 
-    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Position (m), velocity (m/s) and acceleration (m/s^2) in NED at time t."""
+    def sample(self, t: float) -> np.ndarray:
+        """(3, 3): the rows position (m), velocity (m/s) and acceleration (m/s^2) in NED at
+        time t (``p, v, a = helix.sample(t)``)."""
         w, vh = self.omega, self.v_h
         c, s = math.cos(w * t), math.sin(w * t)
-        p = np.array([self.start[0] + vh * s / w, self.start[1] + vh * (1.0 - c) / w,
-                      self.start[2] - self.v_z * t])
-        v = np.array([vh * c, vh * s, -self.v_z])
-        a = np.array([-vh * w * s, vh * w * c, 0.0])
-        return p, v, a
+        return np.array(((self.start[0] + vh * s / w, self.start[1] + vh * (1.0 - c) / w,
+                          self.start[2] - self.v_z * t),
+                         (vh * c, vh * s, -self.v_z),
+                         (-vh * w * s, vh * w * c, 0.0)))
 

@@ -1,6 +1,6 @@
 """Mission files (QGC WPL 110) and the paper's helix as a mission.
 
-File format (``../shared/spec/interop.md``, "QGC WPL 110"): a header line ``QGC WPL 110``, then
+File format ("QGC WPL 110"): a header line ``QGC WPL 110``, then
 one line per item with 12 TAB-separated columns::
 
     INDEX CURRENT FRAME COMMAND P1 P2 P3 P4 X/LAT Y/LON Z/ALT AUTOCONTINUE

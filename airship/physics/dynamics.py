@@ -1,4 +1,4 @@
-"""The dynamics terms of the airship model (paper eq. 5, spec sections 3-4).
+"""The dynamics terms of the airship model (paper eq. 5, docs/spec/vehicle.md §3, docs/spec/dynamics.md §4).
 
 Every term is a pure compiled function of the state and the packed profile ``P`` (see
 :mod:`airship.physics.vehicle`), returning a tuple of generalised force components in body axes at the
@@ -7,7 +7,7 @@ CV: ``(X, Y, Z, L, M, N)`` in N and N m (``f_wind`` returns forces only; n_w = 0
 the plant differ from the model (uncertainty, wind, disturbance, actuator dynamics) lives in
 ``sitl`` only.
 
-Actuator vector ``act`` (physical inputs, spec section 4), indices ``A_*``:
+Actuator vector ``act`` (physical inputs, docs/spec/dynamics.md §4), indices ``A_*``:
 ``[T_p, T_s, mu, d_eL, d_eR, d_rU, d_rB]`` in N, N, rad, rad, rad, rad, rad.
 """
 
@@ -30,7 +30,7 @@ AXIS_NAMES = ("X", "Y", "Z", "L", "M", "N")
 
 
 def mass_matrix(profile: VehicleProfile) -> np.ndarray:
-    """M_a = M_RB + M_A, 6x6, kg and kg m^2 (paper eq. 5, spec section 3)."""
+    """M_a = M_RB + M_A, 6x6, kg and kg m^2 (paper eq. 5, docs/spec/vehicle.md §3)."""
     m = profile.m
     r_g = np.array([profile.x_g, 0.0, profile.z_g])
     s_rg = skew(r_g)
@@ -67,7 +67,7 @@ def air_data(ur, vr, wr, P):
 
 @njit(cache=True)
 def f_aero(ur, vr, wr, p, q, r, P):
-    """Hull aerodynamics from the air-relative velocity (spec section 4)."""
+    """Hull aerodynamics from the air-relative velocity (docs/spec/dynamics.md §4)."""
     va, qbar, alpha, beta = air_data(ur, vr, wr, P)
     if qbar == 0.0:
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
@@ -91,7 +91,7 @@ def f_aero(ur, vr, wr, p, q, r, P):
 
 @njit(cache=True)
 def f_kinetic(u, v, w, p, q, r, P):
-    """Kinetic (Coriolis and centripetal) terms f_k, n_k (spec section 4, Gomes form)."""
+    """Kinetic (Coriolis and centripetal) terms f_k, n_k (docs/spec/dynamics.md §4, Gomes form)."""
     m, xg, zg = P[V.I_M], P[V.I_XG], P[V.I_ZG]
     a1x, a1y, a1z = P[V.I_A11X] * u, P[V.I_A11Y] * v, P[V.I_A11Z] * w
     # w x v
@@ -129,7 +129,7 @@ def f_gravity(ex, ey, ez, P):
 
 @njit(cache=True)
 def f_wind(v_b, w_b, vw_b, aw_b, P):
-    """Wind-induced force f_w of a uniform wind (spec section 4); n_w = 0.
+    """Wind-induced force f_w of a uniform wind (docs/spec/dynamics.md §4); n_w = 0.
 
     f_w = (rho Vol I3 + A11) a_w_b - A11 (w x v_w_b) + w x (A11 v_w_b).
     """
@@ -147,7 +147,7 @@ def f_wind(v_b, w_b, vw_b, aw_b, P):
 
 @njit(cache=True)
 def f_control(act, qbar, P):
-    """Force and moment of the physical actuators at dynamic pressure qbar (spec section 4).
+    """Force and moment of the physical actuators at dynamic pressure qbar (docs/spec/dynamics.md §4).
 
     Each propeller's force T_i [cos mu, 0, -sin mu] acts at [d_x, -+d_y, d_z] (port, starboard),
     so with differential thrust the tilted propellers also make a small roll moment.
@@ -166,8 +166,10 @@ def f_control(act, qbar, P):
     return x, y, z, ll, m, n
 
 
-def control_jacobian(act, qbar: float, profile: VehicleProfile) -> np.ndarray:
-    """d f_control / d act at ``act`` (6 x 7): exact for the surfaces, local for the thrusts.
+@njit(cache=True)
+def control_jacobian_into(out, act, qbar, P):
+    """d f_control / d act at ``act`` into ``out`` (6 x 7, rows X..N): exact for the surfaces,
+    local for the thrusts (docs/spec/allocation.md §9.2).
 
     f_control is linear in the surfaces and in each thrust, bilinear in thrust and tilt; the
     allocator linearises it about the present command, which keeps the per-propeller limits
@@ -176,41 +178,27 @@ def control_jacobian(act, qbar: float, profile: VehicleProfile) -> np.ndarray:
     tp, ts, mu = act[A_TP], act[A_TS], act[A_MU]
     cm, sm = math.cos(mu), math.sin(mu)
     tsum, tdif = tp + ts, tp - ts
-    dx, dy, dz = profile.d_x, profile.d_y, profile.d_z
-    j = np.zeros((6, N_ACT))
-    j[:, A_TP] = [cm, 0.0, -sm, dy * sm, dz * cm + dx * sm, dy * cm]
-    j[:, A_TS] = [cm, 0.0, -sm, -dy * sm, dz * cm + dx * sm, -dy * cm]
-    j[:, A_MU] = [-tsum * sm, 0.0, -tsum * cm, dy * cm * tdif, (dx * cm - dz * sm) * tsum,
-                  -dy * sm * tdif]
-    qb = qbar
-    j[1, A_RU] = j[1, A_RB] = qb * profile.c_y
-    j[2, A_EL] = j[2, A_ER] = qb * profile.c_z
-    j[3, A_EL:] = qb * profile.c_l * np.array([1.0, -1.0, 1.0, -1.0])
-    j[4, A_EL] = j[4, A_ER] = qb * profile.c_m
-    j[5, A_RU] = j[5, A_RB] = qb * profile.c_n
-    return j
+    dx, dy, dz = P[V.I_DX], P[V.I_DY], P[V.I_DZ]
+    out[:, :] = 0.0
+    out[0, A_TP], out[2, A_TP], out[3, A_TP] = cm, -sm, dy * sm
+    out[4, A_TP], out[5, A_TP] = dz * cm + dx * sm, dy * cm
+    out[0, A_TS], out[2, A_TS], out[3, A_TS] = cm, -sm, -dy * sm
+    out[4, A_TS], out[5, A_TS] = dz * cm + dx * sm, -dy * cm
+    out[0, A_MU], out[2, A_MU], out[3, A_MU] = -tsum * sm, -tsum * cm, dy * cm * tdif
+    out[4, A_MU], out[5, A_MU] = (dx * cm - dz * sm) * tsum, -dy * sm * tdif
+    out[1, A_RU] = out[1, A_RB] = qbar * P[V.I_CY]
+    out[2, A_EL] = out[2, A_ER] = qbar * P[V.I_CZ]
+    c_l = qbar * P[V.I_CL]
+    out[3, A_EL], out[3, A_ER], out[3, A_RU], out[3, A_RB] = c_l, -c_l, c_l, -c_l
+    out[4, A_EL] = out[4, A_ER] = qbar * P[V.I_CM]
+    out[5, A_RU] = out[5, A_RB] = qbar * P[V.I_CN]
 
 
-def control_matrix(qbar: float, profile: VehicleProfile) -> np.ndarray:
-    """B of paper eq. (10) with the spec's rudder side force, 6 x n_virtual.
-
-    Columns ``[T_x, T_z, d_eL, d_eR, d_rU, d_rB]`` and, where the profile has differential
-    thrust, ``T_d = (T_p - T_s) cos mu`` with N += d_y T_d. Rows X, Y, Z, L, M, N. The small
-    roll moment of tilted differential thrust is left out (spec section 4).
-    """
-    qb = qbar
-    b = np.zeros((6, profile.n_virtual))
-    b[0, 0] = 1.0
-    b[2, 1] = 1.0
-    b[4, 0], b[4, 1] = profile.d_z, -profile.d_x
-    b[1, 4] = b[1, 5] = qb * profile.c_y
-    b[2, 2] = b[2, 3] = qb * profile.c_z
-    b[3, 2:6] = qb * profile.c_l * np.array([1.0, -1.0, 1.0, -1.0])
-    b[4, 2] = b[4, 3] = qb * profile.c_m
-    b[5, 4] = b[5, 5] = qb * profile.c_n
-    if profile.diff_thrust:
-        b[5, 6] = profile.d_y
-    return b
+def control_jacobian(act, qbar: float, profile: VehicleProfile) -> np.ndarray:
+    """:func:`control_jacobian_into` as a new (6, 7) array, for a profile."""
+    out = np.empty((6, N_ACT))
+    control_jacobian_into(out, np.asarray(act, dtype=float), float(qbar), V.pack(profile))
+    return out
 
 
 @njit(cache=True)

@@ -2,7 +2,7 @@
 
 Each profile is a frozen dataclass; every field carries its unit and its source in the field
 metadata (``"paper"``, or ``"ASSUMED: ..."`` with the reason). Three profiles are defined here
-and nowhere else (spec section 2):
+and nowhere else (docs/spec/vehicle.md §2.4):
 
 - ``paper``: Table 1 exactly; port and starboard thrusts are equal (eq. 10, six inputs).
 - ``paper-dt``: ``paper`` plus differential thrust at lateral arm d_y and reversible
@@ -58,7 +58,7 @@ class VehicleProfile:
     c_l: float = _f(2.4e4, "m^3/rad", "paper", "surface roll moment derivative")
     c_m: float = _f(-7.7e4, "m^3/rad", "paper", "elevator pitch moment derivative")
     c_n: float = _f(-7.7e4, "m^3/rad", "paper", "rudder yaw moment derivative")
-    # Hull aerodynamics (spec section 4; the paper gives none).
+    # Hull aerodynamics (docs/spec/dynamics.md §4; the paper gives none).
     cx1: float = _f(-245.0, "m^2", "ASSUMED: volumetric drag 0.03 Vol^(2/3)", "axial drag")
     cy1: float = _f(-1300.0, "m^2", "ASSUMED: fin lift slope x area, two fins", "side force")
     cz1: float = _f(-1300.0, "m^2", "ASSUMED: fin lift slope x area, two fins", "normal force")
@@ -77,7 +77,7 @@ class VehicleProfile:
     # Actuators (paper section 4, Table 1).
     surf_max: float = _f(25.0 * DEG, "rad", "paper", "surface position limit")
     surf_rate: float = _f(80.0 * DEG, "rad/s", "paper", "surface rate limit")
-    surf_tau: float = _f(0.0, "s", "ASSUMED: optional first-order lag (spec: 0.2 s)",
+    surf_tau: float = _f(0.0, "s", "ASSUMED: optional first-order lag (docs/spec/dynamics.md §5.1: 0.2 s)",
                          "surface lag time constant (0: none)")
     thrust_min: float = _f(0.0, "N", "ASSUMED: fixed-pitch propellers do not reverse",
                            "per-propeller thrust, lower limit")
@@ -86,7 +86,7 @@ class VehicleProfile:
     tilt_max: float = _f(90.0 * DEG, "rad", "paper", "propeller tilt limit, |mu|")
     diff_thrust: bool = _f(False, "-", "paper (eq. 10: equal thrusts)",
                            "port and starboard thrust commanded separately")
-    va_min: float = _f(0.1, "m/s", "spec section 4", "airspeed below which there is no aero")
+    va_min: float = _f(0.1, "m/s", "docs/spec/dynamics.md §4", "airspeed below which there is no aero")
 
     def describe(self) -> list[dict]:
         """Every field with value, unit and source, for reports and docs."""
@@ -99,7 +99,7 @@ class VehicleProfile:
         """A copy with some fields changed (tests and studies)."""
         return dataclasses.replace(self, **changes)
 
-    # Derived quantities (spec section 3).
+    # Derived quantities (docs/spec/vehicle.md §3).
     @property
     def weight(self) -> float:
         """W = m g, N."""
@@ -129,18 +129,18 @@ PAPER_DT = PAPER.replace(
     thrust_min=-1.5e6,
     diff_thrust=True,
 )
-# The two changed fields of paper-dt carry their own source (spec section 2).
+# The two changed fields of paper-dt carry their own source (docs/spec/vehicle.md §2.4).
 PAPER_DT_SOURCES = {
-    "d_y": "ASSUMED: side-mounted propellers at 40 m (spec section 2, profile paper-dt)",
-    "thrust_min": "ASSUMED: reversible-pitch propellers (spec section 2, profile paper-dt)",
+    "d_y": "ASSUMED: side-mounted propellers at 40 m (docs/spec/vehicle.md §2.4, profile paper-dt)",
+    "thrust_min": "ASSUMED: reversible-pitch propellers (docs/spec/vehicle.md §2.4, profile paper-dt)",
     "diff_thrust": "ASSUMED: T_p and T_s commanded separately (eq. 11 has both)",
 }
 
 PHYSICAL = PAPER_DT.replace(name="physical", thrust_min=-3e3, thrust_max=3e3)
 PHYSICAL_SOURCES = {
     **PAPER_DT_SOURCES,
-    "thrust_min": "ASSUMED: +-3 kN per propeller; 3e6 N would need about 60 MW (spec 2)",
-    "thrust_max": "ASSUMED: +-3 kN per propeller; drag at 20 m/s is about 3.5 kN (spec 2)",
+    "thrust_min": "ASSUMED: +-3 kN per propeller; 3e6 N would need about 60 MW (docs/spec/vehicle.md §2.4)",
+    "thrust_max": "ASSUMED: +-3 kN per propeller; drag at 20 m/s is about 3.5 kN (docs/spec/vehicle.md §2.4)",
 }
 
 PROFILES: dict[str, VehicleProfile] = {p.name: p for p in (PAPER, PAPER_DT, PHYSICAL)}
@@ -187,7 +187,7 @@ PACKED_FIELDS = (
 
 
 def added_mass(profile: VehicleProfile) -> tuple[np.ndarray, np.ndarray]:
-    """Diagonals of A11 (kg) and A22 (kg m^2), spec section 3."""
+    """Diagonals of A11 (kg) and A22 (kg m^2), docs/spec/vehicle.md §3."""
     rv = profile.rho * profile.vol
     a11 = np.array([profile.k1, profile.k2, profile.k2]) * rv
     a22 = np.array([0.0, profile.k3, profile.k3]) * profile.fluid_inertia

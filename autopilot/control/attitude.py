@@ -1,4 +1,5 @@
-"""Attitude laws of paper section 3.2, each giving the desired angular acceleration.
+"""Attitude laws of paper section 3.2 (docs/spec/control.md §11): the desired angular
+acceleration omega_dot_d from the attitude error.
 
 All share the errors z1 = eta - eta_d (eq. 18) and z1_dot = J omega - eta_d_dot (eq. 19), and
 turn a desired eta_ddot into omega_dot_d = J^-1 (eta_ddot - J_dot omega) (eq. 39):
@@ -15,38 +16,69 @@ turn a desired eta_ddot into omega_dot_d = J^-1 (eta_ddot - J_dot omega) (eq. 39
 
 sgn is replaced by s / Phi inside a boundary layer Phi (ATT_BLAYER; 0 gives the pure sign),
 against chattering.
+
+Each law is one compiled function of one axis (:func:`bs`, :func:`smc`, :func:`bsmc1`,
+:func:`bsmc2`); :func:`omega_dot` is the block: errors, the law chosen by ``GAINS.law``, the
+map of eq. (39) and the adaptive estimate. A new law is a function here, a branch in
+:func:`_eta_ddot` and a name in :data:`LAWS`.
 """
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 from numba import njit
 
-from autopilot.control.guidance import wrap, wrap_jit
+from airship.physics import frames
 
-# Law numbers of the compiled kernel.
-_BS, _SMC, _BSMC1, _BSMC2 = 0, 1, 2, 3
-_NO_ESTIMATE = np.zeros(3)  # d_hat of the laws without an adaptive estimate (never written)
+LAWS = {"bs": 0, "smc": 1, "bsmc1": 2, "bsmc2": 3}
+"""The law numbers of ``GAINS.law``, by the names of ``params.table.CONTROLLERS``."""
+BS, SMC, BSMC1, BSMC2 = (LAWS[n] for n in ("bs", "smc", "bsmc1", "bsmc2"))
+
+GAINS = np.dtype([
+    ("law", np.int64),          # one of LAWS
+    ("k1", np.float64),         # ATT_K1, 1/s: alpha = eta_d_dot - K1 z1 (eq. 20)
+    ("layer", np.float64),      # ATT_BLAYER: boundary layer of sgn (0: the pure sign)
+    ("k2", np.float64),         # ATT_K2: BS
+    ("smc_lambda", np.float64), ("smc_k", np.float64),   # SMC_LAMBDA, SMC_K
+    ("zeta", np.float64),       # ATT_ZETA: switching gain of SMC and BSMC1
+    ("lambda1", np.float64),    # ATT_LAMBDA1: BSMC1 surface slope (eq. 29)
+    ("h1", np.float64),         # ATT_H1: BSMC1 reaching gain h, BSMC2 h21
+    ("h2", np.float64),         # ATT_H2: BSMC2 h22
+    ("zeta0", np.float64),      # ATT_ZETA0: BSMC2 zeta_0 (eq. 46)
+    ("adapt", np.bool_),        # ATT_ADAPT: BSMC2's adaptive estimate (eq. 51)
+    ("gamma_d", np.float64),    # ATT_GAMMA_D: its gain
+])
+"""The attitude law and its gains."""
+
+STATE = np.dtype([
+    ("d_hat", np.float64, 3),   # the adaptive estimate of eq. (51), rad/s^2
+    ("z1", np.float64, 3),      # eq. (18) of the last tick, rad
+    ("z1_dot", np.float64, 3),  # eq. (19) of the last tick, rad/s
+])
+"""What the law carries and shows from tick to tick."""
 
 
-def switching(s: np.ndarray, layer: float) -> np.ndarray:
-    """sgn(s), or sat(s / layer) with a boundary layer."""
-    if layer <= 0.0:
-        return np.sign(s)
-    return np.clip(s / layer, -1.0, 1.0)
+def gains(p: dict, law: str) -> np.ndarray:
+    """The :data:`GAINS` record (shape (1,)) of law ``law`` from a validated parameter set."""
+    g = np.zeros(1, GAINS)
+    g["law"] = LAWS[law]
+    g["k1"], g["layer"], g["k2"] = p["ATT_K1"], p["ATT_BLAYER"], p["ATT_K2"]
+    g["smc_lambda"], g["smc_k"], g["zeta"] = p["SMC_LAMBDA"], p["SMC_K"], p["ATT_ZETA"]
+    g["lambda1"], g["h1"], g["h2"] = p["ATT_LAMBDA1"], p["ATT_H1"], p["ATT_H2"]
+    g["zeta0"], g["adapt"], g["gamma_d"] = p["ATT_ZETA0"], bool(p["ATT_ADAPT"]), p["ATT_GAMMA_D"]
+    return g
 
 
 @njit(cache=True)
-def _switching(s, layer):
-    """:func:`switching` of one component."""
+def switching(s, layer):
+    """sgn(s), or sat(s / layer) inside a boundary layer (§11.7); 0 and NaN pass."""
     if layer <= 0.0:
         if s > 0.0:
             return 1.0
         if s < 0.0:
             return -1.0
-        return s  # 0 (or NaN) passes
+        return s
     x = s / layer
     if x > 1.0:
         return 1.0
@@ -55,247 +87,109 @@ def _switching(s, layer):
     return x
 
 
-def euler_rate_matrices(phi: float, theta: float, phi_dot: float, theta_dot: float):
-    """J(eta) of eq. (4) and its time derivative."""
-    sf, cf = math.sin(phi), math.cos(phi)
-    ct, tt = math.cos(theta), math.tan(theta)
-    j = np.array([[1.0, sf * tt, cf * tt], [0.0, cf, -sf], [0.0, sf / ct, cf / ct]])
-    dj_dphi = np.array([[0.0, cf * tt, -sf * tt], [0.0, -sf, -cf], [0.0, cf / ct, -sf / ct]])
-    sec2 = 1.0 / ct**2
-    dj_dth = np.array([[0.0, sf * sec2, cf * sec2], [0.0, 0.0, 0.0],
-                       [0.0, sf * tt / ct, cf * tt / ct]])
-    return j, dj_dphi * phi_dot + dj_dth * theta_dot
+@njit(cache=True)
+def bs(g, e, e_dot, dd):
+    """Backstepping (§11.3): eta_ddot of one axis from z1 = e, z1_dot = e_dot, eta_d_ddot."""
+    z2 = e_dot + g.k1 * e
+    return dd - g.k1 * e_dot - e - g.k2 * z2
 
 
 @njit(cache=True)
-def _omega_dot(law, dt, eta, omega, eta_d, eta_d_dot, eta_d_ddot, k1, layer, g0, g1, g2,
-               adapt, gamma_d, d_hat, out):
-    """omega_dot_d of the attitude law number ``law`` (the equations of the module docstring).
+def smc(g, e, e_dot, dd):
+    """Sliding mode (§11.4) on s = z1_dot + lambda z1."""
+    s = e_dot + g.smc_lambda * e
+    return dd - g.smc_lambda * e_dot - g.smc_k * s - g.zeta * switching(s, g.layer)
 
-    Gains g0, g1, g2: BS K2; SMC lambda, k, zeta; BSMC1 lambda1, h1, zeta; BSMC2 zeta_0,
-    h21, h22, with the adaptive estimate ``d_hat`` (eq. 51) when ``adapt``. ``out`` (4, 3)
-    receives omega_dot_d, z1, z1_dot and d_hat after the tick.
-    """
-    phi, theta = eta[0], eta[1]
-    sf, cf = math.sin(phi), math.cos(phi)
-    st, ct = math.sin(theta), math.cos(theta)
-    p, q, r = omega[0], omega[1], omega[2]
-    tt = st / ct
-    phi_dot = p + (sf * q + cf * r) * tt
-    theta_dot = cf * q - sf * r
-    psi_dot = (sf * q + cf * r) / ct
-    # J(eta) of eq. (4) and J_dot omega, as in euler_rate_matrices.
-    tj = math.tan(theta)
-    sec2 = 1.0 / ct**2
-    j01, j02, j11, j12, j21, j22 = sf * tj, cf * tj, cf, -sf, sf / ct, cf / ct
-    jd01 = cf * tj * phi_dot + sf * sec2 * theta_dot
-    jd02 = -sf * tj * phi_dot + cf * sec2 * theta_dot
-    jd11 = -sf * phi_dot
-    jd12 = -cf * phi_dot
-    jd21 = cf / ct * phi_dot + sf * tj / ct * theta_dot
-    jd22 = -sf / ct * phi_dot + cf * tj / ct * theta_dot
-    jdw0 = jd01 * q + jd02 * r
-    jdw1 = jd11 * q + jd12 * r
-    jdw2 = jd21 * q + jd22 * r
-    z1, z1_dot = out[1], out[2]
-    z1[0] = eta[0] - eta_d[0]
-    z1[1] = eta[1] - eta_d[1]
-    z1[2] = wrap_jit(eta[2] - eta_d[2])
-    z1_dot[0] = phi_dot - eta_d_dot[0]
-    z1_dot[1] = theta_dot - eta_d_dot[1]
-    z1_dot[2] = psi_dot - eta_d_dot[2]
+
+@njit(cache=True)
+def bsmc1(g, e, e_dot, dd):
+    """BSMC1 (§11.5): the linear surface s = lambda1 z1 + z2 of eq. (29)."""
+    s = g.lambda1 * e + e_dot + g.k1 * e
+    return (dd - g.k1 * e_dot - g.lambda1 * e_dot - g.h1 * s
+            - g.zeta * switching(s, g.layer))
+
+
+@njit(cache=True)
+def bsmc2(g, e, e_dot, dd, zeta):
+    """BSMC2 (§11.6): the surface z2 (eq. 30), reaching law of eq. (34), switching gain
+    ``zeta`` of eq. (46)."""
+    z2 = e_dot + g.k1 * e
+    return dd - g.k1 * e_dot - g.h1 * e - g.h2 * z2 - zeta * switching(z2, g.layer)
+
+
+@njit(cache=True)
+def _eta_ddot(g, z1, z1_dot, eta_d_ddot, out):
+    """The desired eta_ddot (3,) of the law ``g.law``, into ``out``."""
     zeta = 0.0
-    if law == _BSMC2:
-        zeta = g0 + max(abs(z1[0]), abs(z1[1]), abs(z1[2]))  # eq. (46)
-    a = np.empty(3)
-    z2 = np.empty(3)
+    if g.law == BSMC2:
+        zeta = g.zeta0 + max(abs(z1[0]), abs(z1[1]), abs(z1[2]))  # eq. (46)
     for i in range(3):
         e, e_dot, dd = z1[i], z1_dot[i], eta_d_ddot[i]
-        z2[i] = e_dot + k1 * e
-        if law == _BS:
-            a[i] = dd - k1 * e_dot - e - g0 * z2[i]
-        elif law == _SMC:
-            s = e_dot + g0 * e
-            a[i] = dd - g0 * e_dot - g1 * s - g2 * _switching(s, layer)
-        elif law == _BSMC1:
-            s = g0 * e + e_dot + k1 * e
-            a[i] = dd - k1 * e_dot - g0 * e_dot - g1 * s - g2 * _switching(s, layer)
+        if g.law == BS:
+            out[i] = bs(g, e, e_dot, dd)
+        elif g.law == SMC:
+            out[i] = smc(g, e, e_dot, dd)
+        elif g.law == BSMC1:
+            out[i] = bsmc1(g, e, e_dot, dd)
         else:
-            a[i] = (dd - k1 * e_dot - g1 * e - g2 * z2[i]
-                    - zeta * _switching(z2[i], layer))
-    a[0] -= jdw0
-    a[1] -= jdw1
-    a[2] -= jdw2
-    # J^-1 of eq. (4), written out.
-    w_dot = out[0]
-    w_dot[0] = a[0] - st * a[2]
-    w_dot[1] = cf * a[1] + sf * ct * a[2]
-    w_dot[2] = -sf * a[1] + cf * ct * a[2]
-    d_next = out[3]
-    if law == _BSMC2 and adapt:
-        # d_hat_dot = gamma_d J^T z2 (eq. 51); omega_dot_d takes the estimate before the step.
-        jtz0 = z2[0]
-        jtz1 = j01 * z2[0] + j11 * z2[1] + j21 * z2[2]
-        jtz2 = j02 * z2[0] + j12 * z2[1] + j22 * z2[2]
-        gain = dt * gamma_d
-        d_next[0] = d_hat[0] + gain * jtz0
-        d_next[1] = d_hat[1] + gain * jtz1
-        d_next[2] = d_hat[2] + gain * jtz2
-        for i in range(3):
-            w_dot[i] -= d_hat[i]
-    else:
-        for i in range(3):
-            d_next[i] = d_hat[i]
+            out[i] = bsmc2(g, e, e_dot, dd, zeta)
 
 
-class AttitudeLaw:
-    """Interface: ``omega_dot(...)`` gives omega_dot_d (3,) in rad/s^2.
+@njit(cache=True)
+def omega_dot(g, s, dt, eta, omega, eta_d, eta_d_dot, eta_d_ddot):
+    """omega_dot_d (3,), rad/s^2, of the attitude law ``g`` at one tick.
 
-    A law is the methods :meth:`eta_ddot` and :meth:`adapt` (NumPy, readable, used by
-    :meth:`omega_dot_numpy`); the four laws of the paper also run as one compiled kernel,
-    which :meth:`omega_dot` calls with the gains read from :attr:`p` on every tick.
+    ``s`` (:data:`STATE`) takes z1, z1_dot and, for BSMC2 with ATT_ADAPT, the adaptive
+    estimate after the tick (omega_dot_d uses the estimate before it). ``eta``, ``omega``: the
+    measured attitude (rad) and body rates (rad/s); ``eta_d`` and its two derivatives from the
+    guider.
     """
-
-    name = "base"
-
-    def __init__(self, p: dict):
-        self.k1 = p["ATT_K1"]
-        self.layer = p["ATT_BLAYER"]
-        self.p = p
-        self._last = None
-
-    def eta_ddot(self, z1, z1_dot, eta_d_ddot) -> np.ndarray:
-        raise NotImplementedError
-
-    def adapt(self, dt, j, z1, z1_dot) -> np.ndarray:
-        """Extra omega_dot term (adaptive estimate); none by default."""
-        return np.zeros(3)
-
-    def surface(self, z1, z1_dot) -> np.ndarray:
-        """The law's sliding (or last backstepping) variable, for logs and tests."""
-        return z1_dot + self.k1 * z1
-
-    def kernel_args(self) -> tuple | None:
-        """(law number, g0, g1, g2, adapt, gamma_d) for the compiled kernel; None: no kernel."""
-        return None
-
-    @property
-    def last_z1(self) -> np.ndarray:
-        """z1 (eq. 18) of the last tick."""
-        if self._last is None:
-            raise AttributeError("last_z1: no tick yet")
-        return self._last[1]
-
-    @property
-    def last_z1_dot(self) -> np.ndarray:
-        """z1_dot (eq. 19) of the last tick."""
-        if self._last is None:
-            raise AttributeError("last_z1_dot: no tick yet")
-        return self._last[2]
-
-    def omega_dot(self, dt, eta, omega, eta_d, eta_d_dot, eta_d_ddot) -> np.ndarray:
-        args = self.kernel_args()
-        if args is None:
-            return self.omega_dot_numpy(dt, eta, omega, eta_d, eta_d_dot, eta_d_ddot)
-        law, g0, g1, g2, adapt, gamma_d = args
-        out = np.empty((4, 3))
-        d_hat = self.d_hat if adapt else _NO_ESTIMATE
-        _omega_dot(law, dt, eta, omega, eta_d, eta_d_dot, eta_d_ddot, self.k1, self.layer,
-                   g0, g1, g2, adapt, gamma_d, d_hat, out)
-        self._last = out
-        if adapt:
-            self.d_hat = out[3]
-        return out[0]
-
-    def omega_dot_numpy(self, dt, eta, omega, eta_d, eta_d_dot, eta_d_ddot) -> np.ndarray:
-        """:meth:`omega_dot` from :meth:`eta_ddot` and :meth:`adapt`, in NumPy."""
-        phi, theta = eta[0], eta[1]
-        sf, cf = math.sin(phi), math.cos(phi)
-        st, ct = math.sin(theta), math.cos(theta)
-        p, q, r = omega[0], omega[1], omega[2]
-        tt = st / ct
-        eta_dot = np.array([p + (sf * q + cf * r) * tt, cf * q - sf * r, (sf * q + cf * r) / ct])
-        j, j_dot = euler_rate_matrices(phi, theta, eta_dot[0], eta_dot[1])
-        z1 = np.array([eta[0] - eta_d[0], eta[1] - eta_d[1], wrap(eta[2] - eta_d[2])])
-        z1_dot = eta_dot - eta_d_dot
-        self._last = (None, z1, z1_dot)
-        a = self.eta_ddot(z1, z1_dot, eta_d_ddot) - j_dot @ omega
-        # J^-1 of eq. (4), written out.
-        inv = np.array([a[0] - st * a[2], cf * a[1] + sf * ct * a[2], -sf * a[1] + cf * ct * a[2]])
-        return inv - self.adapt(dt, j, z1, z1_dot)
+    phi, theta = eta[0], eta[1]
+    eta_dot = frames.euler_rates(phi, theta, omega)
+    z1, z1_dot = s.z1, s.z1_dot
+    z1[0] = eta[0] - eta_d[0]
+    z1[1] = eta[1] - eta_d[1]
+    z1[2] = frames.wrap(eta[2] - eta_d[2])
+    for i in range(3):
+        z1_dot[i] = eta_dot[i] - eta_d_dot[i]
+    a = np.empty(3)
+    _eta_ddot(g, z1, z1_dot, eta_d_ddot, a)
+    # eq. (39): omega_dot_d = J^-1 (eta_ddot - J_dot omega)
+    jd = frames.euler_rate_matrix_dot(phi, theta, eta_dot[0], eta_dot[1])
+    q, r = omega[1], omega[2]
+    a[0] -= jd[1] * q + jd[2] * r
+    a[1] -= jd[4] * q + jd[5] * r
+    a[2] -= jd[7] * q + jd[8] * r
+    w0, w1, w2 = frames.body_rates(phi, theta, a)
+    w_dot = np.empty(3)
+    w_dot[0], w_dot[1], w_dot[2] = w0, w1, w2
+    if g.law == BSMC2 and g.adapt:
+        _adapt(g, s, dt, phi, theta, z1, z1_dot, w_dot)
+    return w_dot
 
 
-class Backstepping(AttitudeLaw):
-    name = "bs"
-
-    def kernel_args(self):
-        return _BS, self.p["ATT_K2"], 0.0, 0.0, 0, 0.0
-
-    def eta_ddot(self, z1, z1_dot, eta_d_ddot):
-        k1, k2 = self.k1, self.p["ATT_K2"]
-        z2 = z1_dot + k1 * z1
-        return eta_d_ddot - k1 * z1_dot - z1 - k2 * z2
-
-
-class SlidingMode(AttitudeLaw):
-    name = "smc"
-
-    def kernel_args(self):
-        p = self.p
-        return _SMC, p["SMC_LAMBDA"], p["SMC_K"], p["ATT_ZETA"], 0, 0.0
-
-    def surface(self, z1, z1_dot):
-        return z1_dot + self.p["SMC_LAMBDA"] * z1
-
-    def eta_ddot(self, z1, z1_dot, eta_d_ddot):
-        lam = self.p["SMC_LAMBDA"]
-        s = z1_dot + lam * z1
-        return (eta_d_ddot - lam * z1_dot - self.p["SMC_K"] * s
-                - self.p["ATT_ZETA"] * switching(s, self.layer))
+@njit(cache=True)
+def _adapt(g, s, dt, phi, theta, z1, z1_dot, w_dot):
+    """Eq. (51): d_hat += dt gamma_d J^T z2; omega_dot_d -= d_hat before the step (eq. 41)."""
+    j = frames.euler_rate_matrix(phi, theta)
+    z2 = np.empty(3)
+    for i in range(3):
+        z2[i] = z1_dot[i] + g.k1 * z1[i]
+    jtz0 = z2[0]
+    jtz1 = j[1] * z2[0] + j[4] * z2[1] + j[7] * z2[2]
+    jtz2 = j[2] * z2[0] + j[5] * z2[1] + j[8] * z2[2]
+    gain = dt * g.gamma_d
+    d = s.d_hat
+    d0, d1, d2 = d[0], d[1], d[2]
+    d[0] = d0 + gain * jtz0
+    d[1] = d1 + gain * jtz1
+    d[2] = d2 + gain * jtz2
+    w_dot[0] -= d0
+    w_dot[1] -= d1
+    w_dot[2] -= d2
 
 
-class BSMC1(AttitudeLaw):
-    name = "bsmc1"
-
-    def kernel_args(self):
-        p = self.p
-        return _BSMC1, p["ATT_LAMBDA1"], p["ATT_H1"], p["ATT_ZETA"], 0, 0.0
-
-    def surface(self, z1, z1_dot):
-        return self.p["ATT_LAMBDA1"] * z1 + z1_dot + self.k1 * z1
-
-    def eta_ddot(self, z1, z1_dot, eta_d_ddot):
-        lam = self.p["ATT_LAMBDA1"]
-        s = self.surface(z1, z1_dot)
-        return (eta_d_ddot - self.k1 * z1_dot - lam * z1_dot - self.p["ATT_H1"] * s
-                - self.p["ATT_ZETA"] * switching(s, self.layer))
-
-
-class BSMC2(AttitudeLaw):
-    name = "bsmc2"
-
-    def __init__(self, p: dict):
-        super().__init__(p)
-        self.d_hat = np.zeros(3)
-
-    def kernel_args(self):
-        p = self.p
-        return (_BSMC2, p["ATT_ZETA0"], p["ATT_H1"], p["ATT_H2"], p["ATT_ADAPT"],
-                p["ATT_GAMMA_D"])
-
-    def eta_ddot(self, z1, z1_dot, eta_d_ddot):
-        z2 = z1_dot + self.k1 * z1
-        zeta = self.p["ATT_ZETA0"] + float(np.max(np.abs(z1)))  # eq. (46)
-        return (eta_d_ddot - self.k1 * z1_dot - self.p["ATT_H1"] * z1 - self.p["ATT_H2"] * z2
-                - zeta * switching(z2, self.layer))
-
-    def adapt(self, dt, j, z1, z1_dot):
-        if not self.p["ATT_ADAPT"]:
-            return np.zeros(3)
-        z2 = z1_dot + self.k1 * z1
-        d = self.d_hat.copy()
-        self.d_hat = self.d_hat + dt * self.p["ATT_GAMMA_D"] * (j.T @ z2)  # eq. (51)
-        return d
-
-
-LAWS = {cls.name: cls for cls in (Backstepping, SlidingMode, BSMC1, BSMC2)}
+def law_name(g) -> str:
+    """The name of the law of a :data:`GAINS` record."""
+    code = int(np.asarray(g["law"]).ravel()[0])
+    return next(name for name, num in LAWS.items() if num == code)

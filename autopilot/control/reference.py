@@ -1,10 +1,13 @@
-"""Mission reference: a smooth, time-parameterised xi_r(t) flown from a waypoint mission.
+"""The reference xi_r(t) the guider follows: a mission flown from where the vehicle is, or
+station keeping on a circle.
 
-:class:`MissionReference` turns a mission (a list of :class:`airship.mission.items.MissionItem`) into
-the same interface as the paper's analytic helix (:class:`airship.mission.trajectory.Helix`, eq. 66):
-``sample(t) -> (p, v, a)``, NED, SI. The guider (paper section 3.4, spec section 7) follows it
-unchanged. Pure: no clock, no sockets; everything is precomputed in the constructor and
-``sample`` is a bisection plus a few lines of scalar arithmetic.
+:class:`MissionReference` turns a mission (a list of :class:`airship.mission.items.MissionItem`)
+into the same interface as the paper's analytic helix (:class:`airship.mission.trajectory.Helix`,
+eq. 66): ``sample(t) -> (3, 3)`` position, velocity, acceleration, NED, SI. The guider (paper
+section 3.4, docs/spec/guidance.md) follows it unchanged. :func:`auto_reference` and
+:func:`hold_reference` are the references of the AUTO and HOLD modes. Pure: no clock, no
+sockets; everything is precomputed in the constructor and ``sample`` is a bisection plus a few
+lines of scalar arithmetic.
 
 Semantics
 ---------
@@ -90,27 +93,17 @@ from __future__ import annotations
 import math
 import operator
 from bisect import bisect_right
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 import numpy as np
 
 from airship.mission import items as msn
 from airship.mission.geodesy import Home
+from autopilot.control.route import Route, arc_point, fillets
 
-MERGE_DIST = 1.0
-"""A waypoint this close (m, 3-D) to the previous waypoint or p0 is reached there."""
-ON_CIRCLE = 5.0
-"""A point this close (m) to a loiter circle counts as on it (see the module docstring)."""
-NUDGE = 0.05
-"""How far outside a loiter circle (m) a point on it is moved so that its tangent exists."""
 BLEND_SHARE = 0.25
 """Altitude blends are sized for a vertical acceleration of this share of accel_lat."""
-REVERSAL = math.pi - 1e-3
-"""Corners turning more than this (rad) are stops, not fillets."""
-STRAIGHT = 1e-9
-"""Corners turning less than this (rad) are straight."""
-_TINY = 1e-9
-TWO_PI = 2.0 * math.pi
 
 
 @dataclass(frozen=True)
@@ -146,257 +139,119 @@ class Segment:
 # sign sigma (+1 right) has its centre at p + sigma r (-sin chi, cos chi).
 
 
-def _arc_point(x0, y0, chi, sigma, r, phi):
-    """Point and heading after an arc of ``phi`` rad from (x0, y0) heading ``chi``."""
-    tx, ty = math.cos(chi), math.sin(chi)
-    h = math.sin(0.5 * phi)
-    om = 2.0 * h * h                  # 1 - cos(phi), without cancellation for large radii
-    sn = math.sin(phi)
-    return (x0 + r * (sn * tx - om * sigma * ty), y0 + r * (sn * ty + om * sigma * tx),
-            chi + sigma * phi)
+class _Knot(NamedTuple):
+    """A point of the altitude profile: path length, altitude (down), whether a slope change
+    there may be blended, and the speed near it."""
+
+    s: float
+    d: float
+    blend: bool
+    v_near: float
 
 
-def _tangent_heading(x1, y1, q1, x2, y2, q2):
-    """Heading of the directed line tangent to circle 1 then circle 2, or None.
+class _Blend(NamedTuple):
+    """One piece of the altitude profile from ``s_from`` on: d = d_ref + slope w + q w^2 with
+    w = s - s_ref (m, down)."""
 
-    q = sigma r, signed radii (0 for a point). The tangent point on circle i is
-    c_i - q_i (-sin psi, cos psi); the line runs from circle 1 to circle 2.
-    """
-    dx, dy = x2 - x1, y2 - y1
-    dist = math.hypot(dx, dy)
-    q = q2 - q1
-    if dist < _TINY or abs(q) > dist:
-        return None
-    return math.atan2(dy, dx) - math.asin(q / dist)
+    s_from: float
+    s_ref: float
+    d_ref: float
+    slope: float
+    q: float
 
 
-def _tangent_point(cx, cy, q, psi):
-    return cx + q * math.sin(psi), cy - q * math.cos(psi)
+class _Interval(NamedTuple):
+    """[sa, sb] of path length on which the piece, the altitude blend and the speed cap are
+    each one formula, with the path acceleration allowed there."""
+
+    sa: float
+    sb: float
+    piece: "_Piece"
+    blend: _Blend
+    cap: float
+    alpha: float
 
 
-def _circle_heading(ux, uy, sigma):
-    """Heading on a circle turning ``sigma`` at the point of radial unit vector (ux, uy)."""
-    return math.atan2(sigma * ux, -sigma * uy)
+class _Atom(NamedTuple):
+    """A constant-acceleration phase from time ``ta`` to ``tb``: the path length ``sa`` and
+    speed ``v0`` at ``ta``, the acceleration; the horizontal piece (a line from (x0, y0) along
+    (tx, ty), or an arc of radius ``rho`` with inward normal (nx, ny)) starting at path length
+    ``s0``; and the altitude blend."""
+
+    ta: float
+    tb: float
+    sa: float
+    v0: float
+    acc: float
+    arc: bool
+    x0: float
+    y0: float
+    tx: float
+    ty: float
+    nx: float
+    ny: float
+    rho: float
+    s0: float
+    s_ref: float
+    d_ref: float
+    slope: float
+    q: float
 
 
-# ---------------------------------------------------------------------------------------------
-# Route: stations (points) joined by links (lines and arcs), before fillets.
+def _atom(ta, tb, sa, v, acc, pc, al: _Blend) -> _Atom:
+    return _Atom(ta, tb, sa, v, acc, pc.arc, pc.x0, pc.y0, pc.tx, pc.ty, pc.nx, pc.ny,
+                 pc.rho if pc.arc else 1.0, pc.s0, al.s_ref, al.d_ref, al.slope, al.q)
 
 
-class _Station:
-    __slots__ = ("x", "y", "d", "knot", "passes", "stop", "corner", "fixed", "fl", "fillet")
+def _lay_out(route: Route):
+    """2. The horizontal pieces along the path length s, with the altitude knots, the
+    passages (s, seq) and the stops: ``(pieces, knots, passes, stops, s_total)``."""
+    st, links = route.st, route.links
+    dirs = fillets(st, links)
+    pieces: list[_Piece] = []
+    s = 0.0
 
-    def __init__(self, x, y, d=0.0, knot=False, passes=None, stop=False, corner=False,
-                 fixed=False):
-        self.x, self.y, self.d = x, y, d
-        self.knot = knot          # d is an altitude the profile goes through
-        self.passes = passes if passes is not None else []   # item seqs reached here
-        self.stop = stop          # the reference is at rest here
-        self.corner = corner      # a waypoint between two lines: may get a fillet
-        self.fixed = fixed        # the end of an arc or a tangent: may not be moved
-        self.fl = 0.0             # fillet tangent length, m
-        self.fillet = None        # (chi_in, sigma, rho, theta)
+    def arc(x0, y0, chi, sg, r, ang, seq, v, label):
+        pieces.append(_Piece(True, x0, y0, chi, sg, r, s, r * ang, seq, v, label))
+        return s + r * ang
 
-
-class _Link:
-    __slots__ = ("arc", "steep", "seq", "v", "label", "chi", "sigma", "r", "angle")
-
-    def __init__(self, arc, steep, seq, v, label, chi=0.0, sigma=0.0, r=0.0, angle=0.0):
-        self.arc, self.steep, self.seq, self.v, self.label = arc, steep, seq, v, label
-        self.chi, self.sigma, self.r, self.angle = chi, sigma, r, angle
-
-
-class _Route:
-    def __init__(self, p0):
-        self.st = [_Station(p0[0], p0[1], p0[2], knot=True)]
-        self.links: list[_Link] = []
-        self.loiter = None          # (cx, cy, r, sigma) while the route ends on a circle
-
-    def _line(self, seq, v, steep=False):
-        self.links.append(_Link(False, steep, seq, v, "line"))
-
-    def _arc(self, chi, sigma, r, angle, seq, v, label):
-        a = self.st[-1]
-        self.links.append(_Link(True, False, seq, v, label, chi, sigma, r, angle))
-        x, y, _ = _arc_point(a.x, a.y, chi, sigma, r, angle)
-        st = _Station(x, y, fixed=True)
-        self.st.append(st)
-        return st
-
-    def add_wp(self, seq, p, v):
-        x, y, d = p
-        if self.loiter is not None:
-            x, y = self._leave_loiter(x, y, seq, v)
-            self._line(seq, v)
-            self.st.append(_Station(x, y, d, knot=True, passes=[seq], corner=True, fixed=True))
-            return
-        a = self.st[-1]
-        dh = math.hypot(x - a.x, y - a.y)
-        if math.hypot(dh, d - a.d) < MERGE_DIST:
-            a.passes.append(seq)
-            return
-        steep = abs(d - a.d) > dh
-        self._line(seq, v, steep)
-        if steep:
-            a.stop, a.corner = True, False
-        self.st.append(_Station(x, y, d, knot=True, passes=[seq], corner=not steep, stop=steep))
-
-    def add_loiter(self, seq, c, radius, turns, v):
-        cx, cy, cd = c
-        r, sg = abs(radius), (1.0 if radius > 0.0 else -1.0)
-        behind = 0.0                  # the turns count from this far before the arc's start
-        if self.loiter is not None:
-            c1x, c1y, r1, s1 = self.loiter
-            self.loiter = None
-            last = self.links[-1]
-            if math.hypot(cx - c1x, cy - c1y) < 1e-6 and abs(r - r1) < 1e-6 and sg == s1:
-                chi0 = last.chi + last.sigma * last.angle       # same circle: carry on
-            else:
-                psi = _tangent_heading(c1x, c1y, s1 * r1, cx, cy, sg * r)
-                if psi is not None:                             # common tangent
-                    self._extend(psi, seq, v, stop=False)
-                    tx, ty = _tangent_point(cx, cy, sg * r, psi)
-                    self._line(seq, v)
-                    self.st.append(_Station(tx, ty, fixed=True))
-                    chi0 = psi
-                else:
-                    self.st[-1].stop = True
-                    chi0, behind = self._enter(cx, cy, r, sg, seq, v)
-        else:
-            chi0, behind = self._enter(cx, cy, r, sg, seq, v)
-        angle = TWO_PI * turns
-        if angle - behind > 0.0:
-            angle -= behind
-        end = self._arc(chi0, sg, r, angle, seq, v, "loiter")
-        end.d, end.knot, end.passes = cd, True, [seq]
-        self.loiter = (cx, cy, r, sg)
-
-    def _enter(self, cx, cy, r, sg, seq, v):
-        """Links from the last station to a circle.
-
-        Returns the heading where the arc starts and, for a point moved onto the circle, the
-        angle from it to the arc's start (its turns are counted from the point).
-        """
-        p = self.st[-1]
-        eps = min(ON_CIRCLE, 0.5 * r)
-        dx, dy = p.x - cx, p.y - cy
-        d = math.hypot(dx, dy)
-        moved = not (p.fixed or p.stop) and r - eps <= d < r + NUDGE
-        if moved:
-            k = (r + NUDGE) / d
-            dx, dy = dx * k, dy * k
-            p.x, p.y, d = cx + dx, cy + dy, r + NUDGE
-        if d > r * (1.0 + 1e-12):
-            psi = _tangent_heading(p.x, p.y, 0.0, cx, cy, sg * r)
-            if psi is not None:
-                tx, ty = _tangent_point(cx, cy, sg * r, psi)
-                self._line(seq, v)
-                self.st.append(_Station(tx, ty, fixed=True))
-                behind = 0.0
-                if moved:
-                    behind = (sg * (psi - _circle_heading(dx / d, dy / d, sg))) % TWO_PI
-                    behind = behind if behind < math.pi else 0.0
-                return psi, behind
-        # Inside (or a fixed point on the circle): out radially, stop, start the arc from rest.
-        if d > _TINY:
-            ux, uy = dx / d, dy / d
-        else:
-            h = 0.0
-            if len(self.st) > 1:
-                q = self.st[-2]
-                h = math.atan2(p.y - q.y, p.x - q.x)
-            ux, uy = math.cos(h), math.sin(h)
-        if abs(d - r) > _TINY:
-            self._line(seq, v)
-            self.st.append(_Station(cx + r * ux, cy + r * uy, stop=True, fixed=True))
-        else:
-            p.stop, p.corner = True, False
-        return _circle_heading(ux, uy, sg), 0.0
-
-    def _leave_loiter(self, x, y, seq, v):
-        """Links from the end of the pending loiter towards (x, y); returns (x, y), moved."""
-        cx, cy, r, sg = self.loiter
-        self.loiter = None
-        eps = min(ON_CIRCLE, 0.5 * r)
-        dx, dy = x - cx, y - cy
-        dw = math.hypot(dx, dy)
-        if r - eps <= dw < r + NUDGE:
-            k = (r + NUDGE) / dw
-            dx, dy, dw = dx * k, dy * k, r + NUDGE
-            x, y = cx + dx, cy + dy
-        psi = _tangent_heading(cx, cy, sg * r, x, y, 0.0) if dw > r else None
-        if psi is not None:
-            self._extend(psi, seq, v, stop=False)
-        elif dw > _TINY:
-            self._extend(_circle_heading(dx / dw, dy / dw, sg), seq, v, stop=True)
-        else:
-            self.st[-1].stop = True
-        return x, y
-
-    def _extend(self, chi, seq, v, stop):
-        """Continue the last loiter arc to the point of heading ``chi`` (its departure)."""
-        link, end = self.links[-1], self.st[-1]
-        chi_x = link.chi + link.sigma * link.angle
-        e = (link.sigma * (chi - chi_x)) % TWO_PI
-        if e > TWO_PI - min(ON_CIRCLE / link.r, 0.5):
-            e -= TWO_PI                           # just behind: cut the turns that short
-        if link.angle + e <= 0.0:
-            e += TWO_PI
-        if e < 0.0:
-            link.angle += e
-            a = self.st[-2]
-            end.x, end.y, _ = _arc_point(a.x, a.y, link.chi, link.sigma, link.r, link.angle)
-        elif e > 1e-12:
-            end = self._arc(chi_x, link.sigma, link.r, e, seq, v, "exit")
-        end.stop = stop
-
-    def finish(self):
-        last = self.st[-1]
-        last.stop, last.corner = True, False
-
-
-def _fillets(st, links):
-    """Decide every corner: straight, fillet (sets fl, fillet) or stop."""
-    n = len(st)
-    dirs = [None] * len(links)
+    s0 = st[0]
+    knots = [_Knot(0.0, s0.d, False, 0.0)]
+    passes = [(0.0, q) for q in s0.passes]
+    stops = [0.0] if s0.stop else []
     for i, ln in enumerate(links):
-        if not ln.arc and not ln.steep:
-            a, b = st[i], st[i + 1]
-            L = math.hypot(b.x - a.x, b.y - a.y)
-            dirs[i] = ((b.x - a.x) / L, (b.y - a.y) / L, L) if L > _TINY else None
-    cand = [False] * n
-    geo = {}
-    for i in range(1, n - 1):
-        s = st[i]
-        if not s.corner:
-            continue
-        d1, d2 = dirs[i - 1], dirs[i]
-        if d1 is None or d2 is None:
-            s.corner, s.stop = False, True
-            continue
-        cross = d1[0] * d2[1] - d1[1] * d2[0]
-        th = math.atan2(abs(cross), d1[0] * d2[0] + d1[1] * d2[1])
-        s.corner = False
-        if th < STRAIGHT:
-            continue
-        if th > REVERSAL:
-            s.stop = True
-            continue
-        cand[i] = True
-        geo[i] = (th, 1.0 if cross > 0.0 else -1.0, math.atan2(d1[1], d1[0]))
-    for i, (th, sg, chi) in geo.items():
-        l_in = dirs[i - 1][2] * (0.5 if cand[i - 1] else 1.0)
-        l_out = dirs[i][2] * (0.5 if cand[i + 1] else 1.0)
-        ell = min(l_in, l_out)
-        if ell < _TINY:
-            st[i].stop = True
-            continue
-        st[i].fl = ell
-        st[i].fillet = (chi, sg, ell / math.tan(0.5 * th), th)
-    return dirs
-
-
-# ---------------------------------------------------------------------------------------------
+        a, b = st[i], st[i + 1]
+        if ln.arc:
+            s = arc(a.x, a.y, ln.chi, ln.sigma, ln.r, ln.angle, ln.seq, ln.v, ln.label)
+        elif ln.steep:
+            dx, dy, dd = b.x - a.x, b.y - a.y, b.d - a.d
+            L3 = math.sqrt(dx * dx + dy * dy + dd * dd)
+            pieces.append(_Piece(False, a.x, a.y, dx / L3, dy / L3, 0.0, s, L3, ln.seq, ln.v,
+                                 "line", h=math.hypot(dx, dy) / L3))
+            s += L3
+        elif dirs[i] is not None:
+            ux, uy, L = dirs[i]
+            length = L - a.fl - b.fl
+            if length > 1e-12:
+                pieces.append(_Piece(False, a.x + a.fl * ux, a.y + a.fl * uy, ux, uy, 0.0, s,
+                                     length, ln.seq, ln.v, "line"))
+                s += length
+        s_b = s
+        if b.fillet is not None:
+            chi, sg, rho, th = b.fillet
+            ux, uy, _ = dirs[i]
+            x0, y0 = b.x - b.fl * ux, b.y - b.fl * uy
+            s = s_b = arc(x0, y0, chi, sg, rho, 0.5 * th, ln.seq, ln.v, "fillet")
+            xm, ym, chim = arc_point(x0, y0, chi, sg, rho, 0.5 * th)
+            nxt = links[i + 1]
+            s = arc(xm, ym, chim, sg, rho, 0.5 * th, nxt.seq, nxt.v, "fillet")
+        if b.knot:
+            v_near = max(ln.v, links[i + 1].v if i + 1 < len(links) else 0.0)
+            knots.append(_Knot(s_b, b.d, not b.stop, v_near))
+        passes += [(s_b, q) for q in b.passes]
+        if b.stop:
+            stops.append(s_b)
+    return pieces, knots, passes, stops, s
 
 
 class _Piece:
@@ -455,7 +310,7 @@ class MissionReference:
         self.accel_lat, self.accel_lon, self.climb_max = accel_lat, accel_lon, climb_max
 
         # 1. Nav items from start_seq, each with the target speed of the leg that flies to it.
-        route = _Route([float(c) for c in p0])
+        route = Route([float(c) for c in p0])
         self._nav_seqs: list[int] = []
         v_tgt = float(speed)
         for seq in range(start_seq, len(items)):
@@ -483,63 +338,37 @@ class MissionReference:
 
     # -- construction -------------------------------------------------------------------------
 
-    def _build(self, route: _Route, v_start: float):
-        st, links = route.st, route.links
-        dirs = _fillets(st, links)
-
-        # 2. Horizontal pieces, altitude knots, passages and stops along the path length s.
-        pieces: list[_Piece] = []
-        s = 0.0
-
-        def arc(x0, y0, chi, sg, r, ang, seq, v, label):
-            pieces.append(_Piece(True, x0, y0, chi, sg, r, s, r * ang, seq, v, label))
-            return s + r * ang
-
-        s0 = st[0]
-        knots = [(0.0, s0.d, False, 0.0)]
-        passes = [(0.0, q) for q in s0.passes]
-        stops = [0.0] if s0.stop else []
-        for i, ln in enumerate(links):
-            a, b = st[i], st[i + 1]
-            if ln.arc:
-                s = arc(a.x, a.y, ln.chi, ln.sigma, ln.r, ln.angle, ln.seq, ln.v, ln.label)
-            elif ln.steep:
-                dx, dy, dd = b.x - a.x, b.y - a.y, b.d - a.d
-                L3 = math.sqrt(dx * dx + dy * dy + dd * dd)
-                pieces.append(_Piece(False, a.x, a.y, dx / L3, dy / L3, 0.0, s, L3, ln.seq,
-                                     ln.v, "line", h=math.hypot(dx, dy) / L3))
-                s += L3
-            elif dirs[i] is not None:
-                ux, uy, L = dirs[i]
-                length = L - a.fl - b.fl
-                if length > 1e-12:
-                    pieces.append(_Piece(False, a.x + a.fl * ux, a.y + a.fl * uy, ux, uy, 0.0,
-                                         s, length, ln.seq, ln.v, "line"))
-                    s += length
-            s_b = s
-            if b.fillet is not None:
-                chi, sg, rho, th = b.fillet
-                ux, uy, _ = dirs[i]
-                x0, y0 = b.x - b.fl * ux, b.y - b.fl * uy
-                s = s_b = arc(x0, y0, chi, sg, rho, 0.5 * th, ln.seq, ln.v, "fillet")
-                xm, ym, chim = _arc_point(x0, y0, chi, sg, rho, 0.5 * th)
-                nxt = links[i + 1]
-                s = arc(xm, ym, chim, sg, rho, 0.5 * th, nxt.seq, nxt.v, "fillet")
-            if b.knot:
-                v_near = max(ln.v, links[i + 1].v if i + 1 < len(links) else 0.0)
-                knots.append((s_b, b.d, not b.stop, v_near))
-            passes += [(s_b, q) for q in b.passes]
-            if b.stop:
-                stops.append(s_b)
+    def _build(self, route: Route, v_start: float):
+        pieces, knots, passes, stops, s = _lay_out(route)
         self._pieces = pieces
         self._s_total = s
-
         # 3. Altitude (down, m) as a function of s: linear between knots, parabolic blends.
         alt = self._altitude(knots)
         self._alt = alt
-        self._alt_s = [a[0] for a in alt]
+        self._alt_s = [a.s_from for a in alt]
+        b, ivals, v_max = self._intervals(pieces, alt, v_start, s)
+        vb = self._speeds(b, ivals, v_start, stops)
+        atoms = self._stamp(ivals, vb)
+        if pieces:
+            atoms.append(_atom(self.t_end, self.t_end, s, 0.0, 0.0, pieces[-1], alt[-1]))
+        else:
+            s0 = route.st[0]
+            atoms.append(_Atom(self.t_end, self.t_end, 0.0, 0.0, 0.0, False, s0.x, s0.y, 0.0,
+                               0.0, 0.0, 0.0, 1.0, 0.0, 0.0, s0.d, 0.0, 0.0))
+        self._atoms = atoms
+        self._ta = [a.ta for a in atoms]
+        self._sa = [a.sa for a in atoms]
+        self._ivals = ivals
+        p, v, _ = self._eval(atoms[0], 0.0)
+        self._p_start, self._v_start = p, v
+        # 7. Passages and segments.
+        self.passages: list[tuple[float, int]] = [(self._time_at(x), q) for x, q in passes]
+        self._pass_t = [tp for tp, _ in self.passages]
+        self._segments = self._make_segments(pieces, v_max, s)
 
-        # 4. Intervals on which geometry, altitude and speed target are all one formula.
+    def _intervals(self, pieces, alt, v_start, s):
+        """4. The breakpoints of s and the intervals between them on which geometry, altitude
+        and speed target are each one formula, with their speed cap and acceleration."""
         windows = []          # (from, to, allowed speed): decelerations start at the change
         if pieces:
             prev = v_start
@@ -549,7 +378,7 @@ class MissionReference:
                                     / (2.0 * self.accel_lon), prev))
                 prev = pc.v
         bps = sorted({0.0, s} | {pc.s0 for pc in pieces}
-                     | {a[0] for a in alt if 0.0 < a[0] < s}
+                     | {a.s_from for a in alt if 0.0 < a.s_from < s}
                      | {w[1] for w in windows if w[1] < s})
         b = [bps[0]]
         for x in bps[1:]:
@@ -558,7 +387,7 @@ class MissionReference:
         if len(b) > 1 and s - b[-1] <= 1e-9:
             b[-1] = s
         piece_s = [pc.s0 for pc in pieces]
-        ivals = []            # (s_a, s_b, piece, alt, cap, alpha)
+        ivals = []
         v_max = [0.0] * len(pieces)
         for j in range(len(b) - 1):
             sa, sb = b[j], b[j + 1]
@@ -567,43 +396,55 @@ class MissionReference:
             pc = pieces[ip]
             al = alt[max(0, bisect_right(self._alt_s, mid) - 1)]
             allow = max([w[2] for w in windows if w[0] <= mid < w[1]], default=0.0)
-            _, s_ref, _, k, q = al
-            dmax = max(abs(k + 2.0 * q * (sa - s_ref)), abs(k + 2.0 * q * (sb - s_ref)))
-            cap = max(pc.v, allow) / pc.h if pc.h > 0.0 else math.inf
-            if dmax > 0.0:
-                cap = min(cap, self.climb_max / dmax)
-            curv = math.hypot(1.0 / pc.rho if pc.arc else 0.0, 2.0 * q)
-            if curv > 0.0:
-                cap = min(cap, math.sqrt(self.accel_lat / curv))
-            alpha = self.accel_lon / math.sqrt(pc.h * pc.h + dmax * dmax)
+            cap, alpha = self._cap(pc, al, sa, sb, allow)
             v_max[ip] = max(v_max[ip], cap)
-            ivals.append((sa, sb, pc, al, cap, alpha))
+            ivals.append(_Interval(sa, sb, pc, al, cap, alpha))
+        return b, ivals, v_max
 
-        # 5. Speed profile: largest speed under the caps with |dV/dt| <= alpha, zero at stops.
+    def _cap(self, pc, al, sa, sb, allow):
+        """The speed cap on [sa, sb] of piece ``pc`` and blend ``al`` (climb, curvature and
+        the speed targets) and the path acceleration there."""
+        dmax = max(abs(al.slope + 2.0 * al.q * (sa - al.s_ref)),
+                   abs(al.slope + 2.0 * al.q * (sb - al.s_ref)))
+        cap = max(pc.v, allow) / pc.h if pc.h > 0.0 else math.inf
+        if dmax > 0.0:
+            cap = min(cap, self.climb_max / dmax)
+        curv = math.hypot(1.0 / pc.rho if pc.arc else 0.0, 2.0 * al.q)
+        if curv > 0.0:
+            cap = min(cap, math.sqrt(self.accel_lat / curv))
+        return cap, self.accel_lon / math.sqrt(pc.h * pc.h + dmax * dmax)
+
+    @staticmethod
+    def _speeds(b, ivals, v_start, stops):
+        """5. Speed at each breakpoint: the largest under the caps with |dV/dt| <= alpha,
+        zero at stops."""
         m = len(b)
         ub = [0.0] * m
         if ivals:
-            ub[0] = min(v_start, ivals[0][4])
+            ub[0] = min(v_start, ivals[0].cap)
             for j in range(1, m - 1):
-                ub[j] = min(ivals[j - 1][4], ivals[j][4])
+                ub[j] = min(ivals[j - 1].cap, ivals[j].cap)
         for x in stops:
             j = bisect_right(b, x + 1e-6) - 1
             if j >= 0 and abs(b[j] - x) <= 1e-6:
                 ub[j] = 0.0
         vb = ub[:]
         for j in range(1, m):
-            sa, sb_, _, _, _, al_ = ivals[j - 1]
-            vb[j] = min(vb[j], math.sqrt(vb[j - 1] ** 2 + 2.0 * al_ * (sb_ - sa)))
+            iv = ivals[j - 1]
+            vb[j] = min(vb[j], math.sqrt(vb[j - 1] ** 2 + 2.0 * iv.alpha * (iv.sb - iv.sa)))
         for j in range(m - 2, -1, -1):
-            sa, sb_, _, _, _, al_ = ivals[j]
-            vb[j] = min(vb[j], math.sqrt(vb[j + 1] ** 2 + 2.0 * al_ * (sb_ - sa)))
+            iv = ivals[j]
+            vb[j] = min(vb[j], math.sqrt(vb[j + 1] ** 2 + 2.0 * iv.alpha * (iv.sb - iv.sa)))
+        return vb
 
-        # 6. Atoms: constant-acceleration phases in one interval, stamped with time.
+    def _stamp(self, ivals, vb):
+        """6. Atoms: constant-acceleration phases in one interval, stamped with time; sets
+        :attr:`t_end`."""
         atoms = []
         t = self.t0
-        for j, (sa, sb_, pc, al, cap, alpha) in enumerate(ivals):
-            va, vz = vb[j], vb[j + 1]
-            L = sb_ - sa
+        for j, iv in enumerate(ivals):
+            va, vz, cap, alpha = vb[j], vb[j + 1], iv.cap, iv.alpha
+            L = iv.sb - iv.sa
             x1 = (cap * cap - va * va) / (2.0 * alpha)
             x2 = (cap * cap - vz * vz) / (2.0 * alpha)
             if x1 + x2 <= L:
@@ -612,80 +453,67 @@ class MissionReference:
                 x = min(L, max(0.0, (vz * vz - va * va + 2.0 * alpha * L) / (4.0 * alpha)))
                 vp = math.sqrt(max(va * va + 2.0 * alpha * x, 0.0))
                 phases = ((x, va, vp), (L - x, vp, vz))
-            s_ph = sa
+            s_ph = iv.sa
             for length, v1, v2 in phases:
                 if length > 1e-12 and v1 + v2 > 0.0:
                     dur = 2.0 * length / (v1 + v2)
                     acc = (v2 * v2 - v1 * v1) / (2.0 * length)
-                    atoms.append(self._atom(t, t + dur, s_ph, v1, acc, pc, al))
+                    atoms.append(_atom(t, t + dur, s_ph, v1, acc, iv.piece, iv.blend))
                     t += dur
                 s_ph += length
         self.t_end = t
-        if pieces:
-            atoms.append(self._atom(t, t, s, 0.0, 0.0, pieces[-1], alt[-1]))
-        else:
-            atoms.append((t, t, 0.0, 0.0, 0.0, 0, s0.x, s0.y, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0,
-                          0.0, s0.d, 0.0, 0.0))
-        self._atoms = atoms
-        self._ta = [a[0] for a in atoms]
-        self._sa = [a[2] for a in atoms]
-        self._ivals = ivals
-        p, v, _ = self._eval(atoms[0], 0.0)
-        self._p_start, self._v_start = p, v
+        return atoms
 
-        # 7. Passages and segments.
-        self.passages: list[tuple[float, int]] = [(self._time_at(x), q) for x, q in passes]
-        self._pass_t = [tp for tp, _ in self.passages]
-        self._segments = []
+    def _make_segments(self, pieces, v_max, s) -> list[Segment]:
+        segments = []
         for pc, vmax in zip(pieces, v_max, strict=True):
-            self._segments.append(Segment(
+            segments.append(Segment(
                 kind=pc.label, seq=pc.seq, t_start=self._time_at(pc.s0),
                 t_end=self._time_at(pc.s0 + pc.L), s_start=pc.s0, s_end=pc.s0 + pc.L,
                 p_start=self._point(pc.s0), p_end=self._point(pc.s0 + pc.L), heading=pc.chi,
                 radius=pc.rho, turn=int(pc.sigma),
                 centre=(np.array([pc.x0 + pc.rho * pc.nx, pc.y0 + pc.rho * pc.ny])
                         if pc.arc else None), v_max=vmax))
-        last = self._seq_at_end()
-        self._segments.append(Segment(
-            kind="hold", seq=last, t_start=self.t_end, t_end=math.inf, s_start=s, s_end=s,
-            p_start=self._eval(atoms[-1], 0.0)[0], p_end=self._eval(atoms[-1], 0.0)[0],
-            heading=0.0, radius=0.0, turn=0, centre=None, v_max=0.0))
+        end = self._eval(self._atoms[-1], 0.0)[0]
+        segments.append(Segment(
+            kind="hold", seq=self._seq_at_end(), t_start=self.t_end, t_end=math.inf,
+            s_start=s, s_end=s, p_start=end, p_end=end, heading=0.0, radius=0.0, turn=0,
+            centre=None, v_max=0.0))
+        return segments
 
-    def _altitude(self, knots):
-        """Pieces (s_from, s_ref, d_ref, slope, q): d = d_ref + slope w + q w^2, w = s - s_ref."""
+    def _altitude(self, knots: list[_Knot]) -> list[_Blend]:
+        """The altitude profile: linear between the knots, with parabolic blends around the
+        slope changes."""
         n = len(knots)
         slopes = []
         for j in range(n - 1):
-            ds = knots[j + 1][0] - knots[j][0]
-            slopes.append((knots[j + 1][1] - knots[j][1]) / ds if ds > 1e-12 else 0.0)
+            ds = knots[j + 1].s - knots[j].s
+            slopes.append((knots[j + 1].d - knots[j].d) / ds if ds > 1e-12 else 0.0)
         w = [0.0] * n
         for j in range(1, n - 1):
-            sj, _, ok, v = knots[j]
+            k = knots[j]
             dk = slopes[j] - slopes[j - 1]
-            if ok and dk != 0.0:
-                w[j] = min(0.5 * (sj - knots[j - 1][0]), 0.5 * (knots[j + 1][0] - sj),
-                           abs(dk) * v * v / (2.0 * BLEND_SHARE * self.accel_lat))
+            if k.blend and dk != 0.0:
+                w[j] = min(0.5 * (k.s - knots[j - 1].s), 0.5 * (knots[j + 1].s - k.s),
+                           abs(dk) * k.v_near * k.v_near / (2.0 * BLEND_SHARE * self.accel_lat))
         alt = []
         for j in range(n):
-            sj, dj = knots[j][0], knots[j][1]
+            sj, dj = knots[j].s, knots[j].d
             if w[j] > 0.0:
                 k1, k2 = slopes[j - 1], slopes[j]
-                alt.append((sj - w[j], sj - w[j], dj - k1 * w[j], k1, (k2 - k1) / (4.0 * w[j])))
+                alt.append(_Blend(sj - w[j], sj - w[j], dj - k1 * w[j], k1,
+                                  (k2 - k1) / (4.0 * w[j])))
             if j < n - 1:
-                alt.append((sj + w[j], sj, dj, slopes[j], 0.0))
+                alt.append(_Blend(sj + w[j], sj, dj, slopes[j], 0.0))
             else:
-                alt.append((sj, sj, dj, 0.0, 0.0))
+                alt.append(_Blend(sj, sj, dj, 0.0, 0.0))
         return alt
-
-    @staticmethod
-    def _atom(ta, tb, sa, v, acc, pc, al):
-        return (ta, tb, sa, v, acc, 1 if pc.arc else 0, pc.x0, pc.y0, pc.tx, pc.ty, pc.nx,
-                pc.ny, pc.rho if pc.arc else 1.0, pc.s0, al[1], al[2], al[3], al[4])
 
     def _time_at(self, s: float) -> float:
         """When the reference passes path length s."""
         i = max(0, bisect_right(self._sa, s) - 1)
-        ta, tb, sa, v, acc = self._atoms[i][:5]
+        a = self._atoms[i]
+        ta, tb, sa, v, acc = a.ta, a.tb, a.sa, a.v0, a.acc
         ds = s - sa
         if ds <= 0.0:
             return ta
@@ -695,9 +523,8 @@ class MissionReference:
     def _point(self, s: float) -> np.ndarray:
         """Position at path length s."""
         i = max(0, bisect_right(self._sa, s) - 1)
-        a = self._atoms[i]
         # Re-evaluate the atom's formula at speed 0 after moving its origin to s.
-        return self._eval((a[0], a[1], s) + (0.0, 0.0) + a[5:], 0.0)[0]
+        return self._eval(self._atoms[i]._replace(sa=s, v0=0.0, acc=0.0), 0.0)[0]
 
     def _seq_at_end(self) -> int:
         return self._nav_seqs[-1] if self._nav_seqs else self._idle_seq
@@ -705,12 +532,14 @@ class MissionReference:
     # -- evaluation ---------------------------------------------------------------------------
 
     @staticmethod
-    def _eval(atom, tau):
-        (_, _, sa, v0, acc, kind, x0, y0, tx, ty, nx, ny, rho, sg, sr, dr, k, q) = atom
-        v = v0 + acc * tau
-        s = sa + tau * (v0 + 0.5 * acc * tau)
-        u = s - sg
-        if kind:
+    def _eval(a: _Atom, tau: float) -> np.ndarray:
+        """(3, 3) position, velocity, acceleration a time ``tau`` into the atom."""
+        acc, rho, tx, ty, nx, ny = a.acc, a.rho, a.tx, a.ty, a.nx, a.ny
+        x0, y0, q, k = a.x0, a.y0, a.q, a.slope
+        v = a.v0 + acc * tau
+        s = a.sa + tau * (a.v0 + 0.5 * acc * tau)
+        u = s - a.s0
+        if a.arc:
             phi = u / rho
             c, sn = math.cos(phi), math.sin(phi)
             h = math.sin(0.5 * phi)
@@ -725,21 +554,22 @@ class MissionReference:
             px, py = x0 + u * tx, y0 + u * ty
             vx, vy = v * tx, v * ty
             ax, ay = acc * tx, acc * ty
-        w = s - sr
+        w = s - a.s_ref
         slope = k + 2.0 * q * w
-        return (np.array((px, py, dr + w * (k + q * w))),
-                np.array((vx, vy, slope * v)),
-                np.array((ax, ay, 2.0 * q * v * v + slope * acc)))
+        return np.array(((px, py, a.d_ref + w * (k + q * w)),
+                         (vx, vy, slope * v),
+                         (ax, ay, 2.0 * q * v * v + slope * acc)))
 
-    def sample(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Position (m), velocity (m/s) and acceleration (m/s^2) in NED at time t (finite)."""
+    def sample(self, t) -> np.ndarray:
+        """(3, 3): the rows position (m), velocity (m/s) and acceleration (m/s^2) in NED at
+        time t (finite), as :meth:`airship.mission.trajectory.Helix.sample`."""
         if t < self.t0:
             dt = t - self.t0
             v = self._v_start
-            return self._p_start + dt * v, v.copy(), np.zeros(3)
+            return np.array((self._p_start + dt * v, v, (0.0, 0.0, 0.0)))
         i = bisect_right(self._ta, t) - 1
         a = self._atoms[i]
-        return self._eval(a, (t if t < a[1] else a[1]) - a[0])
+        return self._eval(a, (t if t < a.tb else a.tb) - a.ta)
 
     def current(self, t) -> int:
         """Seq of the mission item being flown to at time t (the last nav item once done)."""
@@ -751,3 +581,81 @@ class MissionReference:
     def segments(self) -> list[Segment]:
         """The path's pieces in order, ending with the hold (see :class:`Segment`)."""
         return list(self._segments)
+
+
+# ---------------------------------------------------------------------------------------------
+# The references of the flight modes.
+#
+# Station keeping. An airship this size has no control authority at rest (the surfaces need
+# airspeed; the in-process check braked to rest, stalled at 2 m/s and drifted off at 15 m/s), so
+# it keeps station as a fixed-wing aircraft does: circling at speed, on a circle of
+# MIS_HOLD_RADIUS (the helix's 955 m by default, which it flies well).
+
+ORBIT_TURNS = 1000.0
+"""Turns of a station-keeping circle: about 80 h at 20 m/s, for ever for a flight."""
+
+
+def home_of(params: dict) -> Home:
+    """The geodetic origin of the NED frame from the HOME_* parameters."""
+    return Home(params["HOME_LAT"], params["HOME_LON"], params["HOME_ALT"])
+
+
+def orbit_item(params: dict, p_on, course: float, alt_ned: float) -> msn.MissionItem:
+    """A loiter item whose circle of MIS_HOLD_RADIUS passes through ``p_on`` (NED) tangent to
+    ``course`` (rad), turning right, at the height ``alt_ned`` (NED down)."""
+    r = params["MIS_HOLD_RADIUS"]
+    centre = [p_on[0] - r * math.sin(course), p_on[1] + r * math.cos(course), alt_ned]
+    return msn.item_at(centre, home_of(params), command=msn.NAV_LOITER_TURNS,
+                       param1=ORBIT_TURNS, param3=r)
+
+
+def end_orbit(params: dict, nav: list[msn.MissionItem], p0) -> msn.MissionItem:
+    """Where the mission's position items ``nav`` end: the last loiter's circle again, or a
+    circle through the last waypoint along the course that arrives there."""
+    home = home_of(params)
+    last = nav[-1]
+    if last.command == msn.NAV_LOITER_TURNS:
+        return replace(last, param1=ORBIT_TURNS)
+    before = nav[-2].ned(home) if len(nav) > 1 else np.asarray(p0, dtype=float)
+    end = last.ned(home)
+    d = end - before
+    course = math.atan2(d[1], d[0]) if math.hypot(d[0], d[1]) > 1.0 else 0.0
+    return orbit_item(params, end, course, end[2])
+
+
+def _reference(params: dict, items, t0: float, p0, v0, start_seq: int = 0) -> MissionReference:
+    """The reference through ``items`` with the MIS_* speed and acceleration bounds."""
+    p = params
+    return MissionReference(items, home_of(p), t0, p0, v0, speed=p["MIS_SPEED"],
+                            accel_lat=p["MIS_ACC_LAT"], accel_lon=p["MIS_ACC_LON"],
+                            climb_max=p["MIS_CLIMB_MAX"], start_seq=start_seq)
+
+
+def hold_reference(params: dict, t: float, p_n, v_n, yaw: float) -> MissionReference:
+    """HOLD: a circle through the present position ``p_n`` along the present course (of the
+    velocity ``v_n``, NED; the heading ``yaw`` when hardly moving), from time ``t``."""
+    course = math.atan2(v_n[1], v_n[0]) if math.hypot(v_n[0], v_n[1]) > 0.5 else yaw
+    orbit = orbit_item(params, p_n, course, float(p_n[2]))
+    return _reference(params, [orbit], t, p_n, v_n)
+
+
+def auto_reference(params: dict, mission: list[msn.MissionItem], current: int, t: float, p_n,
+                   v_n) -> MissionReference | None:
+    """AUTO: the mission from item ``current`` on, flown from the present position ``p_n``
+    and velocity ``v_n`` (NED) from time ``t``, ending on a station-keeping circle; None when
+    no position item is left. ValueError when the mission cannot be flown."""
+    home = home_of(params)
+    p0 = np.array(p_n, dtype=float)
+    nav = [it for it in mission[current:] if it.is_nav]
+    if not nav:  # cleared, or current past the last position item
+        return None
+    first = nav[0]
+    if np.linalg.norm(first.ned(home) - p0) < params["MIS_JOIN_DIST"]:
+        # Close to the first item: the reference starts on it at the mission speed and the
+        # vehicle joins it, as the paper's helix starts 64 m from the airship at V_h; an
+        # approach leg that short would force the reference through a corner far slower than
+        # the hull can fly.
+        p0 = first.ned(home)
+        v_n = np.array([params["MIS_SPEED"], 0.0, 0.0])  # only its magnitude is used
+    return _reference(params, list(mission) + [end_orbit(params, nav, p0)], t, p0, v_n,
+                      start_seq=current)

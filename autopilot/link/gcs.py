@@ -1,5 +1,5 @@
 """The autopilot's ground-station link: what MAVProxy, QGroundControl, MAVSDK and pymavlink
-scripts expect of a vehicle (interop.md).
+scripts expect of a vehicle (docs/ground-stations.md).
 
 - **Addressing.** One UDP socket, bound to 127.0.0.1:14555 (plus 10 per instance: where
   ``airship param``, ``mavproxy.py --master=udpout:127.0.0.1:14555`` or a second station can
@@ -38,7 +38,8 @@ import time
 from airship.physics import frames
 from airship.io import mavlink as mav
 from airship.mission import geodesy as geo
-from autopilot.flight.vehicle import MODE_NUMBERS, MODES, Vehicle, home_of
+from autopilot.control.reference import home_of
+from autopilot.flight.vehicle import AUTO, MODE_NUMBERS, MODES, Say, Vehicle
 from params import table
 
 GCS_PORT = 14550
@@ -104,11 +105,12 @@ class GcsLink:
     gcs_port : where the link sends unasked (127.0.0.1).
     on_param_change : called with the full parameter dict after every accepted PARAM_SET.
     missions : a :class:`autopilot.link.missions.MissionServer`, or None.
+    notes : what the vehicle said at boot (:class:`Say`), told again to every new station.
     clock : the wall clock (s); replaceable for tests.
     """
 
     def __init__(self, vehicle: Vehicle, gcs_port: int = GCS_PORT, bind_port: int = 0,
-                 on_param_change=None, missions=None, clock=time.monotonic):
+                 on_param_change=None, missions=None, notes=(), clock=time.monotonic):
         self.vehicle = vehicle
         self.codec = mav.Codec(src_system=1, src_component=1)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -127,6 +129,7 @@ class GcsLink:
         self.heard: dict[tuple, float] = {}
         self.load = 0.0  # control cycle time / period, for SYS_STATUS
         self.time_boot_ms = 0
+        self.notes: tuple[Say, ...] = tuple(notes)
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -148,6 +151,16 @@ class GcsLink:
     def statustext(self, severity: int, text: str) -> None:
         self._send(self.codec.statustext(severity, text))
 
+    def say(self, said) -> None:
+        """What the vehicle says (:class:`Say`), to every station."""
+        for severity, text in said:
+            self.statustext(int(severity), text)
+
+    def items_reached(self, seqs) -> None:
+        """MISSION_ITEM_REACHED for each item reached, in order, to every station."""
+        for seq in seqs:
+            self._send([d.MAVLink_mission_item_reached_message(seq)])
+
     # -- the loop ----------------------------------------------------------------------------
     def poll(self, t_sim: float | None = None) -> None:
         """Answer what arrived, send what the vehicle has to say and the streams that are due.
@@ -168,8 +181,8 @@ class GcsLink:
                 continue  # garbage: counted by the codec, and not a station
             now = self.clock()
             if addr not in self.peers:
-                for severity, text in self.vehicle.notes:  # what it said at boot, again
-                    self._send(self.codec.statustext(severity, text), to=addr)
+                for severity, text in self.notes:  # what it said at boot, again
+                    self._send(self.codec.statustext(int(severity), text), to=addr)
             self.peers.add(addr)
             self.heard[addr] = now
             for msg in msgs:
@@ -191,10 +204,6 @@ class GcsLink:
         if self.missions is not None:
             self._route(self.missions.poll(now))
         v = self.vehicle
-        while v.events:
-            self.statustext(*v.events.pop(0))
-        while v.reached:
-            self._send([d.MAVLink_mission_item_reached_message(v.reached.pop(0))])
         if self.missions is not None and self.missions.current != v.mission_current:
             self.missions.current = v.mission_current  # progress, not a jump: no callback
         for mid, period in self.intervals.items():
@@ -243,9 +252,10 @@ class GcsLink:
                 self._command(msg, addr)
         elif mid == "SET_MODE":
             if msg.target_system in (0, 1):
-                ok, why = self.vehicle.set_mode(int(msg.custom_mode))
-                if not ok:
-                    self.statustext(d.MAV_SEVERITY_WARNING, why)
+                out = self.vehicle.set_mode(int(msg.custom_mode))
+                self.say(out.said)
+                if not out.ok:
+                    self.statustext(d.MAV_SEVERITY_WARNING, out.text)
                 self._send([self._build(d.MAVLINK_MSG_ID_HEARTBEAT)])
         elif mid == "MANUAL_CONTROL":
             if msg.target in (0, 1):
@@ -297,11 +307,12 @@ class GcsLink:
         result, why = d.MAV_RESULT_ACCEPTED, ""
         if cmd == d.MAV_CMD_COMPONENT_ARM_DISARM:
             if msg.param1 == 1.0:
-                ok, why = v.arm()
+                ok, why, said = v.arm()
             elif msg.param1 == 0.0:
-                ok, why = v.disarm()
+                ok, why, said = v.disarm()
             else:
-                ok, why = False, f"ARM_DISARM: param1 must be 0 or 1, got {msg.param1:g}"
+                ok, why, said = False, f"ARM_DISARM: param1 must be 0 or 1, got {msg.param1:g}", ()
+            self.say(said)
             result = d.MAV_RESULT_ACCEPTED if ok else (
                 d.MAV_RESULT_TEMPORARILY_REJECTED if why.startswith("PreArm")
                 else d.MAV_RESULT_DENIED)
@@ -313,7 +324,8 @@ class GcsLink:
             elif custom != int(custom):
                 result, why = d.MAV_RESULT_DENIED, f"DO_SET_MODE: mode {custom:g} not a number"
             else:
-                ok, why = v.set_mode(int(custom))
+                ok, why, said = v.set_mode(int(custom))
+                self.say(said)
                 result = d.MAV_RESULT_ACCEPTED if ok else d.MAV_RESULT_DENIED
         elif cmd in (d.MAV_CMD_REQUEST_MESSAGE, d.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
                      d.MAV_CMD_GET_HOME_POSITION):
@@ -399,7 +411,7 @@ class GcsLink:
     def _build(self, mid: int):
         """The message ``mid`` describing the vehicle now, or None when it is not offered."""
         v = self.vehicle
-        m, log = v.last_m, v.last
+        m, log = v.measurement, v.log
         if mid == d.MAVLINK_MSG_ID_HEARTBEAT:
             status = (d.MAV_STATE_CRITICAL if v.failsafe else
                       d.MAV_STATE_ACTIVE if v.armed else d.MAV_STATE_STANDBY)
@@ -416,7 +428,7 @@ class GcsLink:
             if self.missions is not None:
                 if not self.missions.items:
                     return self.missions.mission_current_msg()
-                active = v.armed and v.mode == 5  # AUTO
+                active = v.armed and v.mode == AUTO
                 return self.missions.mission_current_msg(
                     mission_state=(d.MISSION_STATE_ACTIVE if active
                                    else d.MISSION_STATE_NOT_STARTED),
@@ -437,7 +449,7 @@ class GcsLink:
             return None  # nothing measured yet: offered, but nothing to say
         tb = int(m.t * 1000.0) & 0xFFFFFFFF  # uint32 ms: wraps after 49.7 days
         roll, pitch, yaw = frames.euler_from_quat(m.q)
-        v_n = frames.rotation_matrix(m.q) @ m.v_b
+        v_n = frames.ned_from_body(m.q, m.v_b)
         if mid == d.MAVLINK_MSG_ID_ATTITUDE:
             return d.MAVLink_attitude_message(tb, roll, pitch, yaw, *map(float, m.w_b))
         if mid == d.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
@@ -447,7 +459,7 @@ class GcsLink:
         home = home_of(v.params)
         if mid == d.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             lat, lon, alt = geo.global_from_local(m.p_n, home)
-            rel = mav.clip_int(round(-m.p_n[2] * 1e3), -(2**31), 2**31 - 1)
+            rel = geo.clip_int(round(-m.p_n[2] * 1e3), geo.INT32_MIN, geo.INT32_MAX)
             return d.MAVLink_global_position_int_message(
                 tb, lat, lon, alt, rel, _int16(v_n[0] * 100), _int16(v_n[1] * 100),
                 _int16(v_n[2] * 100), int(round(hdg * 100)) % 36000)

@@ -36,6 +36,7 @@ import numpy as np
 
 from airship.io import mavlink as mav
 from autopilot.control.core import Measurement
+from autopilot.flight.scheduler import ControlSchedule
 from autopilot.flight.vehicle import MODES, Vehicle
 
 
@@ -81,10 +82,6 @@ class LoopStats:
         return out
 
 
-def _measurement(pkt) -> Measurement:
-    return Measurement(**pkt.as_dict())
-
-
 class Autopilot:
     """The loop's state: vehicle, links, scheduler. :meth:`run` until the SITL stays away."""
 
@@ -104,7 +101,7 @@ class Autopilot:
         self.last_tu: int | None = None
         self.last_armed = False
         self.last_reply = b""
-        self.next_ctrl = -1.0
+        self.schedule = ControlSchedule(vehicle.params["SCHED_CTRL_HZ"])
         self.last_packet_wall: float | None = None
         self.latest: Measurement | None = None
         self.fresh = False
@@ -119,9 +116,13 @@ class Autopilot:
         """The control task at measurement ``m``: tick when due, else hold."""
         v = self.vehicle
         rate = v.params["SCHED_CTRL_HZ"]
-        if self.realtime or m.t >= self.next_ctrl - 1e-6 or v.armed != self.last_armed:
+        if self.realtime or self.schedule.due(m.t) or v.armed != self.last_armed:
             c0 = time.perf_counter()
-            cmd = v.step(m)
+            tick = v.step(m)
+            cmd = tick.cmd
+            if self.gcs is not None:
+                self.gcs.say(tick.said)
+                self.gcs.items_reached(tick.reached)
             if v.armed and not self.last_armed:
                 # Timing statistics describe the flight: afresh at arming.
                 self.stats.cycle_us.clear()
@@ -129,17 +130,16 @@ class Autopilot:
                 self.stats.overruns = 0
             self.stats.cycle_us.append((time.perf_counter() - c0) * 1e6)
             self.stats.ticks += 1
-            self.next_ctrl = m.t + 1.0 / rate
+            self.schedule.ran(m.t, rate)
             if self.gcs is not None:
                 self.gcs.load = self.stats.cycle_us[-1] * 1e-6 * rate * (
                     self.speedup if self.realtime else 1.0)
         else:
-            v.last_m = m
+            v.observe(m)
             cmd = v.cmd
             self.stats.holds += 1
         if self.telemetry is not None:  # topics without a controller tick (disarmed) wait
-            self.telemetry.publish(m.t, m, v.last if v.core is not None else None,
-                                   self.status(), self.stats_for_telemetry())
+            self.telemetry.publish(m.t, m, v.log, self.status(), self.stats_for_telemetry())
         return cmd
 
     def status(self) -> dict:
@@ -173,13 +173,13 @@ class Autopilot:
                 return
             except OSError:
                 return
-            pkt = mav.decode_sensors(self.codec.decode(data))
-            if pkt is None:
+            m = mav.decode_sensors(self.codec.decode(data))
+            if m is None:
                 continue
             self._link_alive(now_wall)
-            tu = mav.usec(pkt.t)
+            tu = mav.usec(m.t)
             if self.realtime:
-                self.latest, self.fresh = _measurement(pkt), True
+                self.latest, self.fresh = m, True
                 continue
             if tu == self.last_tu and self.vehicle.armed == self.last_armed:
                 self.stats.repeats += 1
@@ -188,7 +188,6 @@ class Autopilot:
                 except OSError:
                     pass
                 continue
-            m = _measurement(pkt)
             if self.last_tu is not None and tu < self.last_tu:
                 self._time_went_back(m)
             self._reply(tu, self._control(m))
@@ -203,25 +202,23 @@ class Autopilot:
         status = self.status()
         if status != self._status_sent:
             self._status_sent = status
-            t = v.last_m.t if v.last_m is not None else 0.0
+            t = v.measurement.t if v.measurement is not None else 0.0
             self.telemetry.publish(t, None, None, status, self.stats_for_telemetry())
 
     def _time_went_back(self, m: Measurement) -> None:
         """A new simulation (a restarted SITL): a new flight, which starts disarmed."""
-        v = self.vehicle
-        self.next_ctrl = -1.0
+        self.schedule.reset()
         self.last_tu = None
-        if v.armed:
-            v.disarm()
-        v.core = None
-        v.events.append((mav.MAV_SEVERITY_WARNING,
-                         f"SITL time went back to {m.t:.2f} s: a new simulation, disarmed"))
+        said = self.vehicle.new_simulation(m.t)
+        if self.gcs is not None:
+            self.gcs.say(said)
 
     def _link_alive(self, now_wall: float) -> None:
         v = self.vehicle
         if v.failsafe and self.last_packet_wall is not None:
-            v.set_failsafe(False, f"SITL link back after {now_wall - self.last_packet_wall:.1f}"
-                                  " s: failsafe cleared")
+            self._say(v.set_failsafe(False, f"SITL link back after "
+                                            f"{now_wall - self.last_packet_wall:.1f} s: "
+                                            "failsafe cleared"))
         self.last_packet_wall = now_wall
 
     def _watch_link(self, now_wall: float) -> None:
@@ -230,8 +227,12 @@ class Autopilot:
             return
         quiet = now_wall - self.last_packet_wall
         if quiet > v.params["FS_TIMEOUT"]:
-            v.set_failsafe(True, f"Failsafe: no data from the SITL for {quiet:.1f} s")
+            self._say(v.set_failsafe(True, f"Failsafe: no data from the SITL for {quiet:.1f} s"))
             self._publish_status()
+
+    def _say(self, said) -> None:
+        if self.gcs is not None:
+            self.gcs.say(said)
 
     # -- the loop ----------------------------------------------------------------------------
     def run(self, idle_timeout: float | None = None, max_ticks: int | None = None) -> dict:

@@ -18,6 +18,7 @@ import math
 import time
 
 from airship.physics import dynamics as D
+from airship.physics import frames
 from airship.io import zenoh_link as Z
 from airship.io.zenoh_link import Field, TopicSpec
 
@@ -157,15 +158,15 @@ class Telemetry(Z.RatePublisher):
                 self._send(name, t, fields)
         self._account(t0)
 
-    # -- payload builders (None: inputs not there yet); plain floats, no compiled code --------
+    # -- payload builders (None: inputs not there yet) -----------------------------------------
     @staticmethod
     def _state(m, log):
         if m is None:
             return None
         q = Z.vec(m.q)
         v_b = Z.vec(m.v_b)
-        eta = Z.vec(log.eta) if log is not None else Z.euler_from_quat(q)
-        return {"p_n": Z.vec(m.p_n), "v_n": Z.rotate(q, v_b), "v_b": v_b, "euler": eta, "q": q,
+        eta = Z.vec(log.eta) if log is not None else list(frames.euler_from_quat(m.q))
+        return {"p_n": Z.vec(m.p_n), "v_n": frames.ned_from_body(m.q, v_b), "v_b": v_b, "euler": eta, "q": q,
                 "w_b": Z.vec(m.w_b), "airspeed": float(m.airspeed), "alpha": float(m.alpha),
                 "beta": float(m.beta)}
 
@@ -180,7 +181,7 @@ class Telemetry(Z.RatePublisher):
         if log is None or m is None:
             return None
         e = [a - b for a, b in zip(Z.vec(m.p_n), Z.vec(log.p_r), strict=True)]
-        de = [Z.wrap_angle(a - b) for a, b in zip(Z.vec(log.eta), Z.vec(log.eta_d), strict=True)]
+        de = Z.vec(frames.wrap(log.eta - log.eta_d))
         return {"e_p": e, "e_p_norm": math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]),
                 "e_eta": de}
 

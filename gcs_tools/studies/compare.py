@@ -15,13 +15,18 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
 from airship.physics import vehicle as V
-from gcs_tools.sim import fly, metrics, scenario_for
+from gcs_tools.sim import fly
+from gcs_tools.studies.metrics import metrics
+from sitl.scenarios import get_scenario
 
 CONTROLLERS = ("bs", "smc", "bsmc1", "bsmc2", "do-bs", "do-smc", "do-bsmc1", "do-bsmc2")
+TURBULENCE_SIGMA = 0.3
+"""m/s: the intensity of the seeded turbulence ``--seed`` adds."""
 
 
 def _one(controller, scenario, scale, vehicle, duration, seed, params):
-    sc = scenario_for(scenario, scale, seed)
+    sc = get_scenario(scenario, disturbance_scale=scale, turbulence_seed=seed,
+                      turbulence_sigma=TURBULENCE_SIGMA)
     f = fly(controller, sc, V.get_profile(vehicle), duration=duration, params=params)
     return f, metrics(f)
 

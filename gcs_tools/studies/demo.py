@@ -88,7 +88,8 @@ def _open_loop(profile: V.VehicleProfile, scale: float) -> dict:
 
 
 def _closed_loop(profile: V.VehicleProfile, scale: float, out_dir: str) -> dict:
-    from gcs_tools.sim import fly, metrics
+    from gcs_tools.sim import fly
+    from gcs_tools.studies.metrics import metrics
     from gcs_tools.studies.plots import write_figures
 
     f = fly("do-bsmc2", get_scenario("III", disturbance_scale=scale), profile, duration=600.0,

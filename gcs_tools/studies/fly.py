@@ -55,7 +55,7 @@ def run_fly(scenario: str, controller: str, vehicle: str = "paper-dt", duration:
             disturbance_scale: float | None = None, form: str = "loiter",
             seed: int | None = None, quiet: bool = False) -> dict:
     """Fly once; returns the metrics (also written to ``OUT/metrics.json``)."""
-    from gcs_tools.sim import metrics
+    from gcs_tools.studies.metrics import metrics
     from gcs_tools.studies.plots import write_figures
     from gcs_tools.rig import SitlRig, last_json, wait_ready
     from gcs_tools.ground.telemetry import RecordedFlight
