@@ -33,31 +33,6 @@ def default_state_dir(instance: int) -> Path:
     return Path(base) / "airship" / f"instance-{instance}"
 
 
-class ParamStore:
-    """The values set over MAVLink, kept across restarts (atomic, crash-safe)."""
-
-    def __init__(self, path: Path, start: dict):
-        self.path = path
-        self.start = dict(start)
-        data, self.note = store.load_last_good(path, "params")
-        self.saved: dict = {}
-        self.refused: list[str] = []
-        for name, value in (data or {}).items():
-            try:
-                self.saved[name] = table.BY_NAME[name].check(value)
-            except KeyError:
-                self.refused.append(f"stored parameter {name!r} no longer exists")
-            except ValueError as exc:
-                self.refused.append(f"stored {exc}")
-
-    def values(self) -> dict:
-        return {**self.start, **self.saved}
-
-    def save(self, params: dict) -> None:
-        self.saved = {k: v for k, v in params.items() if self.start.get(k) != v}
-        store.save(self.path, "params", self.saved)
-
-
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m autopilot", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -118,7 +93,7 @@ def main(argv=None) -> int:
         for name in (PARAMS_FILE, MISSION_FILE):
             for p in (state_dir / name, store.previous(state_dir / name)):
                 p.unlink(missing_ok=True)
-    params = ParamStore(state_dir / PARAMS_FILE, start)
+    params = store.ParamStore(state_dir / PARAMS_FILE, start)
     vehicle = Vehicle(V.get_profile(args.vehicle), params.values(), reference=args.reference,
                       arm_at_first_data=args.arm)
     notes = []  # what the stores say at boot, for every station to hear

@@ -34,7 +34,8 @@ N_ENV = 14
 class Gust:
     """1-cosine gust, paper eqs. (68)-(69).
 
-    ``u_ref`` is taken as true airspeed (docs/spec/scenarios.md §6); ``start`` in s of simulated time.
+    ``u_ref`` is taken as true airspeed (docs/spec/scenarios.md §6.3); ``start`` in s of
+    simulated time.
     """
 
     start: float = 200.0

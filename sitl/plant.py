@@ -1,4 +1,5 @@
-"""The simulated airship: right-hand side, actuators and fixed-step RK4 (docs/spec/dynamics.md §4-5).
+"""The simulated airship: right-hand side, actuators and fixed-step RK4
+(docs/spec/dynamics.md §4-5).
 
 :func:`derivatives` is the one pure right-hand side ``x_dot = f(t, x, act, ...)`` (no clock,
 no RNG, no I/O); :func:`rk4_step` integrates it with the actuators held over the step;

@@ -18,44 +18,12 @@ from airship.physics import dynamics as D
 from airship.physics import frames
 from airship.physics import state as S
 from airship.io import zenoh_link as Z
-from airship.io.zenoh_link import Field, TopicSpec
+from airship import topics
 from sitl import environment as E
 from sitl.plant import aero_uncertainty, air_motion, gust_started
 
 
-F = Field
-TOPICS: dict[str, TopicSpec] = {s.name: s for s in (
-    TopicSpec("state", 10.0, (
-        F("p_n", "m", "NED", 3, "true position of the centre of volume"),
-        F("v_n", "m/s", "NED", 3, "true inertial velocity"),
-        F("v_b", "m/s", "body", 3, "true inertial velocity in body axes"),
-        F("euler", "rad", "body to NED", 3, "true ZYX Euler angles (roll, pitch, yaw)"),
-        F("q", "", "body to NED", 4, "true attitude quaternion, scalar first"),
-        F("w_b", "rad/s", "body", 3, "true body rates"),
-        F("airspeed", "m/s", "", 1, "true airspeed"),
-        F("alpha", "rad", "body", 1, "true angle of attack"),
-        F("beta", "rad", "body", 1, "true sideslip"),
-        F("x_air", "m", "", 1, "air distance flown since the gust start (eq. 68's x_d)"),
-    ), "the plant's state"),
-    TopicSpec("wind", 10.0, (
-        F("v_w", "m/s", "NED", 3, "true wind at the vehicle (steady + gust + turbulence)"),
-        F("gust_on", "", "", 1, "whether the 1-cosine gust has started"),
-    ), "true wind"),
-    TopicSpec("disturbance", 10.0, (
-        F("f", "m/s^2, rad/s^2", "body", 6,
-          "s f of eq. (62), added to nu_dot (u, v, w, p, q, r)"),
-        F("force", "N, N m", "body", 6, "the same as a generalised force, M_a s f"),
-        F("uncertainty", "N, N m", "body", 6,
-          "extra hull aerodynamic force of eq. (67) (zero without the uncertainty)"),
-        F("f_lumped", "m/s^2, rad/s^2", "body", 6,
-          "s f + M_a^-1 uncertainty: what observer.f_hat converges to when the "
-          "controller's model is the plant's and the wind is known"),
-    ), "the disturbance the plant applies"),
-    TopicSpec("actuators", 10.0, tuple(
-        F(n, n.rsplit("_", 1)[1], "actuator", 1, "actuator position after limits and lag")
-        for n in D.ACT_NAMES), "actuator positions"),
-)}
-del F
+TOPICS = topics.SITL
 
 
 def uncertainty_force(plant) -> np.ndarray:

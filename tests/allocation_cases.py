@@ -103,8 +103,9 @@ def solve(fn, c, **kw) -> AllocationResult:
 
 
 def airship_problem(mode: str = "wls"):
-    """Profile paper-dt at 20 m/s (docs/spec/vehicle.md §2, docs/spec/dynamics.md §4): B on [X, Z, L, M, N] and inputs
-    [T_x, T_z, d_eL, d_eR, d_rU, d_rB, T_d], with normalised weights."""
+    """Profile paper-dt at 20 m/s (docs/spec/vehicle.md §2, docs/spec/dynamics.md §4): B on
+    [X, Z, L, M, N] and inputs [T_x, T_z, d_eL, d_eR, d_rU, d_rB, T_d], with normalised
+    weights."""
     p = PAPER_DT
     qb = 0.5 * p.rho * 20.0**2
     B = np.array([

@@ -1,4 +1,5 @@
-"""MAVProxy as a real ground station in tests, driven through its stdin (docs/ground-stations.md)."""
+"""MAVProxy as a real ground station in tests, driven through its stdin
+(docs/ground-stations.md)."""
 
 from __future__ import annotations
 

@@ -24,7 +24,7 @@ from autopilot.link.telemetry import TOPICS as AUTOPILOT_TOPICS
 from gcs_tools.studies.fly import run_fly
 from gcs_tools.sim import fly
 from gcs_tools.studies.metrics import metrics
-from gcs_tools.ground.telemetry import flight_arrays, load_record
+from gcs_tools.ground.record import flight_arrays, load_record
 from sitl.scenarios import get_scenario
 from sitl.truth import TOPICS as SITL_TOPICS
 

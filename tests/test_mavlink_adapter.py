@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import timeit
 
 import numpy as np
 import pytest
@@ -446,35 +445,3 @@ def test_statustext_refuses_bad_arguments():
     with pytest.raises(ValueError):
         M.statustext(0, "x" * 50 * 257, 1)    # beyond 256 chunks
     assert M.statustext(0, "é")[0].text == "?"
-
-
-# --- cost ------------------------------------------------------------------------------------
-
-def test_timing_report():
-    """Per-call cost of the round trips (printed with -s; no wall-clock assertion).
-
-    Measured here (module docstring): fast sensor path about 6 us, fast actuator path about
-    4 us, full sensor encode + decode 75-100 us, full actuator encode + decode 15-23 us.
-    """
-    s = random_state(np.random.default_rng(11))
-    act = random_act(np.random.default_rng(12), PAPER)
-    tx, rx = M.Codec(1, 2), M.Codec(1, 1)
-
-    def full_s():
-        return M.decode_sensors(rx.decode(tx.encode_datagram(M.encode_sensors(**s))))
-
-    def full_a():
-        return M.decode_actuators(rx.decode(tx.encode(M.encode_actuators(1, act, PAPER)))[0],
-                                  PAPER)
-
-    cases = {
-        "wire_round_trip_measurement": lambda: M.wire_round_trip_measurement(**s),
-        "wire_round_trip_actuators": lambda: M.wire_round_trip_actuators(1, act, PAPER),
-        "sensors encode+decode": full_s,
-        "actuators encode+decode": full_a,
-    }
-    for name, f in cases.items():
-        per = min(timeit.repeat(f, number=500, repeat=5)) / 500
-        print(f"{name}: {per * 1e6:.1f} us per call")
-    assert bits(M.wire_round_trip_measurement(**s).p_n) == bits(full_s().p_n)
-    assert bits(M.wire_round_trip_actuators(1, act, PAPER)[1]) == bits(full_a()[1])

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -448,21 +447,3 @@ def test_random_missions_are_smooth_and_bounded():
         check_smooth(ref, speed=max(20.0, 0.0 if v0 is None else math.hypot(v0[0], v0[1])),
                      dt=0.25)
         assert len(ref.passages) == sum(it.is_nav for it in items)
-
-
-def test_sample_cost():
-    h = Helix((40.0, -50.0, -19960.0), 20.0, 1.0, 300.0)
-    items = helix_polygon(h, 3000.0, 10.0, HOME1)           # 360 waypoints
-    ref = MissionReference(items, HOME1, 0.0, h.sample(0.0)[0], h.sample(0.0)[1])
-    n = 20000
-    ts = np.linspace(0.0, ref.t_end, n).tolist()
-    t = time.perf_counter()
-    for x in ts:
-        ref.sample(x)
-    per = (time.perf_counter() - t) / n
-    t = time.perf_counter()
-    for x in ts:
-        h.sample(x)
-    per_helix = (time.perf_counter() - t) / n
-    print(f"MissionReference.sample: {per * 1e6:.2f} us ({len(ref.segments())} segments); "
-          f"Helix.sample: {per_helix * 1e6:.2f} us")

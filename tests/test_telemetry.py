@@ -8,11 +8,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import signal
-import subprocess
-import sys
-import threading
 import time
 import types
 
@@ -21,104 +16,15 @@ import pytest
 
 from airship.physics import vehicle as V
 from airship.io import zenoh_link as Z
-from autopilot.control.core import Measurement, TickLog
 from autopilot.link.telemetry import Telemetry
-from gcs_tools.ground import telemetry as T
 from sitl import truth as TR
 from sitl.plant import Plant
 from sitl.scenarios import get_scenario
 from sitl.truth import SitlTruth
 
-ROOT = T.ROOT
-ENV = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+from telemetry_rig import (STATUS, pace, stop_all, subscriber, tick, wait_ready,
+                           wait_until)
 
-# A subscriber process: counts (and decodes) every sample of a key, optionally sleeping in
-# its callback; prints "ready" once connected, its count on SIGTERM.
-SUBSCRIBER = r"""
-import json, os, signal, sys, threading, time
-from airship.io import zenoh_link as Z
-ep, key, nap = sys.argv[1], sys.argv[2], float(sys.argv[3])
-s = Z.open_session(connect=[ep])
-n = [0]
-def cb(sample):
-    Z.decode(sample.payload)
-    n[0] += 1
-    if nap:
-        time.sleep(nap)
-sub = s.declare_subscriber(key, cb)
-Z.wait_for_peers(s, 1, 20.0)
-print("ready", flush=True)
-stop = threading.Event()
-signal.signal(signal.SIGTERM, lambda *a: stop.set())
-stop.wait(60.0)
-print(json.dumps({"n": n[0]}), flush=True)
-os._exit(0)
-"""
-
-
-def subscriber(ep, key, nap=0.0):
-    return subprocess.Popen([sys.executable, "-c", SUBSCRIBER, ep, key, str(nap)], cwd=ROOT,
-                            env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
-
-
-def stop_all(procs) -> list:
-    """SIGTERM every process; their last stdout lines (counts) as dicts."""
-    for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGTERM)
-    out = []
-    for p in procs:
-        try:
-            text, _ = p.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            text, _ = p.communicate()
-        lines = [ln for ln in text.splitlines() if ln.startswith("{")]
-        out.append(json.loads(lines[-1]) if lines else {})
-    return out
-
-
-def wait_ready(procs, timeout=20.0):
-    for p in procs:
-        line = p.stdout.readline()
-        assert line.strip() == "ready", p.stderr.read() if p.poll() is not None else line
-
-
-def wait_until(cond, timeout=20.0, what="condition"):
-    deadline = time.monotonic() + timeout
-    while not cond():
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.01)
-
-
-def tick(t: float, nan_airspeed=False):
-    """Synthetic Measurement and TickLog at simulated time t."""
-    yaw = 0.1 * t
-    q = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
-    p = np.array([123.4 + 18.0 * t, -56.7, -20000.0])
-    m = Measurement(t, p, q, np.array([18.0, 0.1, 0.0]), np.array([0.0, 0.0, 0.1]),
-                    math.nan if nan_airspeed else 18.2, 0.02, -0.01)
-    eta = np.array([0.0, 0.0, yaw])
-    log = TickLog.of(t=t, p_r=p + np.array([1.0, -2.0, 2.0]), eta=eta, eta_d=eta + 0.01,
-                     f_hat=np.arange(6) * 0.1, d_hat=np.full(3, 0.01),
-                     v_w_hat=np.array([1.0, 2.0, 0.0]), demand=np.arange(6.0) * 100,
-                     achieved=np.arange(6.0) * 90, saturated=t > 5.0,
-                     cmd=np.array([300.0, 310.0, 0.1, 0, 0, 0.05, 0.05]))
-    return m, log
-
-
-STATUS = {"mode": "AUTO", "armed": True, "failsafe": "none", "mission_seq": 0}
-
-
-def pace(t_sim, t0_wall, speed):
-    ahead = t_sim / speed - (time.perf_counter() - t0_wall)
-    if ahead > 0:
-        time.sleep(ahead)
-
-
-# ---------------------------------------------------------------------------------------------
-# encoding, keys, configuration
 
 def test_encode_decode_numpy_nan_and_inf():
     obj = {"t": 1.5, "seq": np.int64(3), "v": np.array([1.0, np.nan, -np.inf]),
@@ -234,88 +140,6 @@ def test_decimation_in_simulated_time_and_the_cost_of_a_tick_with_nothing_due():
 
 
 # ---------------------------------------------------------------------------------------------
-# a subscriber process gets every documented topic at its rate; record -> load_record
-
-def test_record_process_gets_every_topic_at_its_rate_and_loads_back(tmp_path):
-    inst, sysid, duration, speed = 37, 5, 8.0, 4.0
-    ep = Z.endpoints(inst)
-    s_ap, s_sitl = Z.open_session(listen=[ep["autopilot"]]), Z.open_session(listen=[ep["sitl"]])
-    tel, truth = Telemetry(sysid, s_ap), SitlTruth(sysid, s_sitl)
-    sc = get_scenario("II", disturbance_scale=0.0127)
-    plant = Plant(V.get_profile("paper-dt"), sc.env, sc.x0)
-    out = tmp_path / "flight.jsonl"
-    rec = subprocess.Popen([sys.executable, "-m", "gcs_tools.ground.telemetry", "record",
-                            str(out), "--instance", str(inst), "--sysid", str(sysid)],
-                           cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                           text=True)
-    try:
-        wait_until(lambda: all(tel.matching().values()) and all(truth.matching().values()),
-                   what="the recorder's subscription")
-        status = dict(STATUS)
-        n = int(round(duration / plant.dt))
-        t0 = time.perf_counter()
-        for k in range(n + 1):
-            t = plant.t
-            if k == 453:
-                status["mode"] = "LOITER"
-            m, log = tick(t, nan_airspeed=500 <= k < 550)
-            tel.publish(t, m, log, status, {"ticks": k, "overruns": 0})
-            truth.publish(t, plant)
-            pace(t, t0, speed)
-            if k < n:
-                plant.step(np.zeros(7))
-        time.sleep(0.5)
-    finally:
-        rec.send_signal(signal.SIGTERM)
-        stdout, stderr = rec.communicate(timeout=15)
-        tel.close()
-        truth.close()
-        s_ap.close()
-        s_sitl.close()
-    assert rec.returncode == 0, stderr
-    summary = json.loads(stdout.splitlines()[-1])
-    assert summary["bad"] == 0
-    with open(out, "a") as f:
-        f.write('{"key": "airship/5/v1/state", "payl')  # a record cut short
-    data = T.load_record(out)
-    specs = {**Telemetry.TOPICS, **{"sitl/" + k: v for k, v in TR.TOPICS.items()}}
-    assert set(data) == set(specs)
-    for topic, spec in specs.items():
-        cols = data[topic]
-        expected = math.floor(duration * spec.rate_hz + 1e-9) + 1 + (topic == "status")
-        assert len(cols["t"]) == expected, topic
-        assert np.array_equal(cols["seq"], np.arange(expected)), f"{topic}: lost samples"
-        gaps = np.diff(cols["t"])
-        if topic != "status":
-            assert np.allclose(gaps, 1.0 / spec.rate_hz, atol=0.011), topic
-        for fld in spec.fields:
-            if fld.name != "...":
-                assert fld.name in cols, f"{topic}.{fld.name}"
-                if fld.size > 1:
-                    assert cols[fld.name].shape == (expected, fld.size), f"{topic}.{fld.name}"
-    st = data["state"]
-    nan = np.isnan(st["airspeed"])
-    assert np.all((st["t"][nan] >= 5.0) & (st["t"][nan] < 5.5)) and nan.sum() == 5
-    assert np.allclose(st["p_n"][:, 1], -56.7)
-    status_rows = data["status"]
-    i = int(np.argmin(np.abs(status_rows["t"] - 4.53)))
-    assert abs(status_rows["t"][i] - 4.53) < 1e-9 and status_rows["mode"][i] == "LOITER"
-    assert status_rows["armed"].dtype == bool and data["timing"]["ticks"][-1] == 800
-    assert np.allclose(data["sitl/disturbance"]["f"], sc.env.scaled_disturbance)
-    assert np.all(np.abs(data["sitl/disturbance"]["uncertainty"][:, 0]) > 0)  # scenario II
-    assert data["sitl/state"]["p_n"][0, 2] == -20000.0
-    # The layout plots and metrics read.
-    from gcs_tools.studies.metrics import metrics
-
-    flight = T.RecordedFlight(out, controller="telemetry")
-    a = flight.arrays()
-    assert a["p"].shape == (81, 3) and a["cmd"].shape == (81, 7) and a["saturated"].dtype == bool
-    assert np.allclose(a["f_true"], sc.env.scaled_disturbance)
-    assert np.allclose(a["p"] - a["p_r"], [[-1.0, 2.0, -2.0]])
-    assert metrics(flight, after=1.0)["rms_error_after_60s_m"] == pytest.approx(3.0)
-
-
-# ---------------------------------------------------------------------------------------------
 # five subscriber processes: the control loop's cost
 
 def _loop(tel, seconds, hz=100.0):
@@ -416,46 +240,6 @@ def test_absent_and_stalled_subscribers_never_block_publish():
     assert calls_stalled > 1000
 
 
-# ---------------------------------------------------------------------------------------------
-# monitor, truth values, command line, docs
-
-def test_monitor_once_shows_mode_and_position():
-    inst, sysid = 40, 2
-    session = Z.open_session(listen=[Z.endpoints(inst)["autopilot"]])
-    tel = Telemetry(sysid, session)
-    mon = subprocess.Popen([sys.executable, "-m", "gcs_tools.ground.telemetry", "monitor",
-                            "--instance", str(inst), "--sysid", str(sysid), "--once",
-                            "--timeout", "20"], cwd=ROOT, env=ENV, stdout=subprocess.PIPE,
-                           stderr=subprocess.PIPE, text=True)
-    out = {}
-
-    def read():
-        out["out"], out["err"] = mon.communicate()
-
-    reader = threading.Thread(target=read)
-    reader.start()
-    try:
-        t0, k = time.perf_counter(), 0
-        while mon.poll() is None and time.perf_counter() - t0 < 25.0:
-            t = k * 0.01
-            m, log = tick(0.0)
-            tel.publish(t, m, log, STATUS, {"ticks": k, "overruns": 0})
-            pace(t, t0, 4.0)
-            k += 1
-        reader.join(10)
-    finally:
-        if mon.poll() is None:
-            mon.kill()
-        tel.close()
-        session.close()
-    assert mon.returncode == 0, out.get("err")
-    text = out["out"]
-    print("\n" + text)
-    assert "mode AUTO" in text and "armed yes" in text
-    assert "123.4" in text and "-56.7" in text and "-20000.0" in text
-    assert "\x1b[" not in text
-
-
 def test_sitl_truth_is_what_the_plant_applies():
     inst = 42
     sc = get_scenario("II", disturbance_scale=0.0127)
@@ -495,24 +279,3 @@ def test_sitl_truth_is_what_the_plant_applies():
     nu_dot = plant.derivatives()[7:13]
     assert np.allclose(nu_dot - plant.Minv @ model, d["f_lumped"], rtol=1e-9, atol=1e-12)
     assert np.abs(d["uncertainty"]).max() > 1.0
-
-
-@pytest.mark.parametrize("args, words", [
-    (["record", "out.jsonl", "--duration", "-1"], "duration must be > 0"),
-    (["record", "out.jsonl", "--instance", "x"], "instance must be an integer"),
-    (["monitor", "--sysid", "0"], "sysid must be in 1..255"),
-    (["monitor", "--connect", "localhost"], "endpoint must look like tcp/127.0.0.1:7447"),
-    (["monitor", "--config", "/nonexistent.json5"], "zenoh config file not found"),
-    (["record"], "OUT"),
-])
-def test_bad_arguments_exit_2_naming_the_problem(args, words, capsys):
-    with pytest.raises(SystemExit) as exc:
-        T.main(args)
-    assert exc.value.code == 2
-    assert words in capsys.readouterr().err
-
-
-def test_telemetry_doc_is_current():
-    on_disk = (ROOT / T.DOC).read_text()
-    assert on_disk == T.telemetry_md(), (
-        f"{T.DOC} is stale: run python -m gcs_tools.ground.telemetry docs")

@@ -1,4 +1,5 @@
-"""Steady flight and authority: the numbers of docs/spec/scenarios.md §6, checked against the plant."""
+"""Steady flight and authority: the numbers of docs/spec/scenarios.md §6, checked against the
+plant."""
 
 from __future__ import annotations
 

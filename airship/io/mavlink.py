@@ -1,7 +1,10 @@
-"""The one pymavlink adapter: MAVLink 2, one dialect, the HIL wire format (docs/sitl-interface.md).
+"""The one pymavlink adapter: MAVLink 2, one dialect, the HIL wire format
+(docs/sitl-interface.md).
 
 Nothing else in the project imports ``pymavlink``: the wire version and the dialect are chosen
-here, once.
+here, once. Why one module: pymavlink's dialect choice is process-global in ``mavutil``, and
+keeping every use of the dialect (the codec, the HIL messages, their float32 rounding, the
+ground messages) behind one import is what keeps it from drifting.
 
 - **MAVLink 2** by importing ``pymavlink.dialects.v20.<dialect>`` directly (no process-global
   ``mavutil`` state). Tools that need ``mavutil`` connections get it from :func:`mavutil`, which
@@ -13,25 +16,13 @@ here, once.
 
 Wire format (SITL -> autopilot, one UDP datagram per step; autopilot -> SITL, one message):
 ``ODOMETRY`` + ``AOA_SSA`` + ``AIRSPEED`` (+ ``HIL_STATE_QUATERNION`` for tools) and
-``HIL_ACTUATOR_CONTROLS``. All control-relevant fields are float32.
+``HIL_ACTUATOR_CONTROLS``. All control-relevant fields are float32. The sensors arrive as the
+autopilot's :class:`airship.physics.state.Measurement`.
 
-The in-process harness applies the same rounding as the wire with
-:func:`wire_round_trip_measurement` and :func:`wire_round_trip_actuators`; a test proves they
-equal real encode + decode bit for bit. Measured on this machine (Python 3.11, pymavlink 2.4.50,
-two cores shared with other jobs, best of 5 x 500 calls; ``pytest -s -k timing`` prints them):
-
-==========================================================  ============
-wire_round_trip_measurement                                 about 6 us
-wire_round_trip_actuators                                   about 2 us
-encode_sensors + encode_datagram + decode + decode_sensors  75 to 100 us
-encode_actuators + encode + decode + decode_actuators       15 to 23 us
-==========================================================  ============
-
-Of the full sensor path, about 23 us is building the four messages, 17 us packing them and
-32 us decoding them; the fast path packs the 16 float32 values with one ``struct`` call, the
-same conversion pymavlink's ``pack`` uses. The in-process harness rounds inside compiled code
-(:func:`wire_round_sensors`, :func:`wire_round_actuators`: under 1 us each), equal to these to
-the bit (tested in tests/test_plant.py).
+The in-process loop applies the same rounding as the wire with
+:func:`wire_round_trip_measurement` and :func:`wire_round_trip_actuators`, inside compiled code
+with :func:`wire_round_sensors` and :func:`wire_round_actuators`; tests prove them equal to real
+encode + decode bit for bit. Their costs are in BENCHMARKS.md.
 """
 
 from __future__ import annotations
@@ -596,8 +587,8 @@ def wire_round_trip_actuators(time_usec: int, act, profile: VehicleProfile
 def heartbeat(custom_mode: int, armed: bool, system_status: int | None = None):
     """HEARTBEAT of the vehicle: MAV_TYPE_AIRSHIP, MAV_AUTOPILOT_GENERIC, custom mode.
 
-    Send it from component 1 (docs/ground-stations.md). ``system_status`` defaults to ACTIVE when armed,
-    STANDBY otherwise.
+    Send it from component 1 (docs/ground-stations.md). ``system_status`` defaults to ACTIVE
+    when armed, STANDBY otherwise.
     """
     if not isinstance(custom_mode, int) or not 0 <= custom_mode <= 2**32 - 1:
         raise ValueError(f"custom_mode must be a uint32, got {custom_mode!r}")

@@ -2,7 +2,7 @@
 
 This is the one module of :mod:`airship` that touches the network (the rest of the package is
 pure); the autopilot (:mod:`autopilot.link.telemetry`), the SITL (:mod:`sitl.truth`) and the ground
-tools (:mod:`gcs_tools.ground.telemetry`) all open their sessions and name their keys here.
+tools (:mod:`gcs_tools.ground.subscribe`) all open their sessions and name their keys here.
 
 Sessions
     :func:`open_session` opens a **peer** session with multicast scouting **off** and explicit
@@ -36,10 +36,11 @@ import json
 import math
 import socket
 import time
-from dataclasses import dataclass
 
 import numpy as np
 import zenoh
+
+from airship.topics import SCHEMA
 
 HOST = "127.0.0.1"
 AUTOPILOT_PORT = 7447
@@ -47,7 +48,6 @@ SITL_PORT = 7448
 PORT_STRIDE = 10
 """Ports of instance N: ``AUTOPILOT_PORT + 10 N`` and ``SITL_PORT + 10 N`` (TCP, loopback)."""
 
-SCHEMA = "v1"
 AUTOPILOT_KEY = "airship/{sysid}/" + SCHEMA + "/{topic}"
 SITL_KEY = "airship/{sysid}/sitl/" + SCHEMA + "/{topic}"
 ENCODING = "application/json"
@@ -293,39 +293,6 @@ def wait_for_peers(session, n: int = 1, timeout: float = 10.0) -> bool:
 
 # ---------------------------------------------------------------------------------------------
 # topic declarations and the decimating publisher
-
-@dataclass(frozen=True)
-class Field:
-    """One field of a topic's payload."""
-
-    name: str
-    unit: str          # SI unit ("" when none)
-    frame: str         # "NED", "body", ... ("" when none)
-    size: int = 1      # 1: a scalar, n: a list of n numbers
-    text: str = ""
-
-
-@dataclass(frozen=True)
-class TopicSpec:
-    """A topic: its default rate (Hz, simulated time), fields and quality of service.
-
-    ``passthrough``: the payload also carries every key of a dict handed to the publisher
-    (``status``, ``timing``); ``on_change``: also published at once when its input changes.
-    """
-
-    name: str
-    rate_hz: float
-    fields: tuple
-    text: str = ""
-    congestion: str = "drop"
-    priority: str = "data"
-    express: bool = False
-    on_change: bool = False
-    passthrough: bool = False
-
-
-COMMON_FIELDS = (Field("t", "s", "", 1, "simulated time of the sample"),
-                 Field("seq", "", "", 1, "sample number on this topic, from 0; a gap is a loss"))
 
 _CONGESTION = {"drop": zenoh.CongestionControl.DROP}  # "block" deliberately absent
 _PRIORITY = {"interactive_high": zenoh.Priority.INTERACTIVE_HIGH,

@@ -3,9 +3,9 @@
 A mission is a list of :class:`MissionItem`, the fields of MISSION_ITEM_INT without the
 addressing. Positions are geodetic (``x`` latitude and ``y`` longitude in degE7, ``z`` altitude
 in m) in the frames GLOBAL_INT (above mean sea level) or GLOBAL_RELATIVE_ALT_INT (above home);
-home is the geodetic origin of the local NED frame (:class:`airship.mission.geodesy.Home`, set by the
-HOME_* parameters). Item 0 is an ordinary item, not home (the MAVLink mission protocol's rule;
-ArduPilot's row-0-is-home convention is not used).
+home is the geodetic origin of the local NED frame (:class:`airship.mission.geodesy.Home`, set
+by the HOME_* parameters). Item 0 is an ordinary item, not home (the MAVLink mission protocol's
+rule; ArduPilot's row-0-is-home convention is not used).
 """
 
 from __future__ import annotations
@@ -166,8 +166,8 @@ def check_item(item: MissionItem, names: Names = _no_names) -> tuple[int, str] |
     if item.command in (NAV_WAYPOINT, NAV_LOITER_TURNS):
         if item.frame not in NAV_FRAMES:
             return (Result.UNSUPPORTED_FRAME,
-                    f"{label}: {_frame_label(item.frame, names)} is not supported (use GLOBAL_INT or "
-                    "GLOBAL_RELATIVE_ALT_INT)")
+                    f"{label}: {_frame_label(item.frame, names)} is not supported (use "
+                    "GLOBAL_INT or GLOBAL_RELATIVE_ALT_INT)")
         if not (isinstance(item.x, numbers.Integral) and abs(item.x) <= LAT_MAX_E7):
             return (Result.INVALID_PARAM5_X,
                     f"{label}: latitude {item.x} degE7 is not within +-90 deg")

@@ -8,8 +8,8 @@ one line per item with 12 TAB-separated columns::
 Our choices, where the format leaves room:
 
 * Row 0 is an ordinary item, NOT home (the MAVLink mission protocol's rule, as in
-  :mod:`airship.mission.items`; ArduPilot and Mission Planner make row 0 home, we do not). CURRENT is
-  written 1 for row 0 and 0 otherwise, and ignored on reading (beyond being 0 or 1).
+  :mod:`airship.mission.items`; ArduPilot and Mission Planner make row 0 home, we do not).
+  CURRENT is written 1 for row 0 and 0 otherwise, and ignored on reading (beyond being 0 or 1).
 * X/LAT and Y/LON are degrees in every frame (as MAVProxy and QGroundControl write them), written
   with 8 decimals from the items' degE7 integers, so they read back to the same integers. Z/ALT is
   metres (3 decimals when that is exact, else the shortest exact form); P1-P4 are written in the

@@ -1,8 +1,9 @@
-"""The dynamics terms of the airship model (paper eq. 5, docs/spec/vehicle.md §3, docs/spec/dynamics.md §4).
+"""The dynamics terms of the airship model (paper eq. 5; docs/spec/vehicle.md §3,
+docs/spec/dynamics.md §4).
 
 Every term is a pure compiled function of the state and the packed profile ``P`` (see
-:mod:`airship.physics.vehicle`), returning a tuple of generalised force components in body axes at the
-CV: ``(X, Y, Z, L, M, N)`` in N and N m (``f_wind`` returns forces only; n_w = 0). The plant
+:mod:`airship.physics.vehicle`), returning a tuple of generalised force components in body axes
+at the CV: ``(X, Y, Z, L, M, N)`` in N and N m (``f_wind`` returns forces only; n_w = 0). The plant
 (``sitl``) and the controller's nominal model (``autopilot``) both build on these; what makes
 the plant differ from the model (uncertainty, wind, disturbance, actuator dynamics) lives in
 ``sitl`` only.
@@ -147,7 +148,8 @@ def f_wind(v_b, w_b, vw_b, aw_b, P):
 
 @njit(cache=True)
 def f_control(act, qbar, P):
-    """Force and moment of the physical actuators at dynamic pressure qbar (docs/spec/dynamics.md §4).
+    """Force and moment of the physical actuators at dynamic pressure qbar
+    (docs/spec/dynamics.md §4.6).
 
     Each propeller's force T_i [cos mu, 0, -sin mu] acts at [d_x, -+d_y, d_z] (port, starboard),
     so with differential thrust the tilted propellers also make a small roll moment.

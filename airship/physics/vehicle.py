@@ -77,7 +77,8 @@ class VehicleProfile:
     # Actuators (paper section 4, Table 1).
     surf_max: float = _f(25.0 * DEG, "rad", "paper", "surface position limit")
     surf_rate: float = _f(80.0 * DEG, "rad/s", "paper", "surface rate limit")
-    surf_tau: float = _f(0.0, "s", "ASSUMED: optional first-order lag (docs/spec/dynamics.md §5.1: 0.2 s)",
+    surf_tau: float = _f(0.0, "s", "ASSUMED: optional first-order lag (0.2 s, "
+                         "docs/spec/dynamics.md §5.1)",
                          "surface lag time constant (0: none)")
     thrust_min: float = _f(0.0, "N", "ASSUMED: fixed-pitch propellers do not reverse",
                            "per-propeller thrust, lower limit")
@@ -86,7 +87,8 @@ class VehicleProfile:
     tilt_max: float = _f(90.0 * DEG, "rad", "paper", "propeller tilt limit, |mu|")
     diff_thrust: bool = _f(False, "-", "paper (eq. 10: equal thrusts)",
                            "port and starboard thrust commanded separately")
-    va_min: float = _f(0.1, "m/s", "docs/spec/dynamics.md §4", "airspeed below which there is no aero")
+    va_min: float = _f(0.1, "m/s", "docs/spec/dynamics.md §4.1",
+                       "airspeed below which there is no aero")
 
     def describe(self) -> list[dict]:
         """Every field with value, unit and source, for reports and docs."""
@@ -132,15 +134,18 @@ PAPER_DT = PAPER.replace(
 # The two changed fields of paper-dt carry their own source (docs/spec/vehicle.md §2.4).
 PAPER_DT_SOURCES = {
     "d_y": "ASSUMED: side-mounted propellers at 40 m (docs/spec/vehicle.md §2.4, profile paper-dt)",
-    "thrust_min": "ASSUMED: reversible-pitch propellers (docs/spec/vehicle.md §2.4, profile paper-dt)",
+    "thrust_min": "ASSUMED: reversible-pitch propellers (docs/spec/vehicle.md §2.4, "
+                  "profile paper-dt)",
     "diff_thrust": "ASSUMED: T_p and T_s commanded separately (eq. 11 has both)",
 }
 
 PHYSICAL = PAPER_DT.replace(name="physical", thrust_min=-3e3, thrust_max=3e3)
 PHYSICAL_SOURCES = {
     **PAPER_DT_SOURCES,
-    "thrust_min": "ASSUMED: +-3 kN per propeller; 3e6 N would need about 60 MW (docs/spec/vehicle.md §2.4)",
-    "thrust_max": "ASSUMED: +-3 kN per propeller; drag at 20 m/s is about 3.5 kN (docs/spec/vehicle.md §2.4)",
+    "thrust_min": "ASSUMED: +-3 kN per propeller; 3e6 N would need about 60 MW "
+                  "(docs/spec/vehicle.md §2.4)",
+    "thrust_max": "ASSUMED: +-3 kN per propeller; drag at 20 m/s is about 3.5 kN "
+                  "(docs/spec/vehicle.md §2.4)",
 }
 
 PROFILES: dict[str, VehicleProfile] = {p.name: p for p in (PAPER, PAPER_DT, PHYSICAL)}

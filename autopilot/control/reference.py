@@ -1,13 +1,10 @@
-"""The reference xi_r(t) the guider follows: a mission flown from where the vehicle is, or
-station keeping on a circle.
+"""Mission reference: a smooth, time-parameterised xi_r(t) flown from a waypoint mission.
 
 :class:`MissionReference` turns a mission (a list of :class:`airship.mission.items.MissionItem`)
-into the same interface as the paper's analytic helix (:class:`airship.mission.trajectory.Helix`,
-eq. 66): ``sample(t) -> (3, 3)`` position, velocity, acceleration, NED, SI. The guider (paper
-section 3.4, docs/spec/guidance.md) follows it unchanged. :func:`auto_reference` and
-:func:`hold_reference` are the references of the AUTO and HOLD modes. Pure: no clock, no
-sockets; everything is precomputed in the constructor and ``sample`` is a bisection plus a few
-lines of scalar arithmetic.
+into the interface of the paper's helix (:class:`airship.mission.trajectory.Helix`, eq. 66):
+``sample(t) -> (3, 3)`` position, velocity, acceleration, NED, SI; the guider follows it
+unchanged. Pure: everything is precomputed in the constructor, ``sample`` is a bisection plus
+a few lines of scalar arithmetic. The geometry is :mod:`autopilot.control.route`.
 
 Semantics
 ---------
@@ -93,14 +90,14 @@ from __future__ import annotations
 import math
 import operator
 from bisect import bisect_right
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
 from airship.mission import items as msn
 from airship.mission.geodesy import Home
-from autopilot.control.route import Route, arc_point, fillets
+from autopilot.control.route import Knot, Piece, Route, lay_out
 
 BLEND_SHARE = 0.25
 """Altitude blends are sized for a vertical acceleration of this share of accel_lat."""
@@ -139,16 +136,6 @@ class Segment:
 # sign sigma (+1 right) has its centre at p + sigma r (-sin chi, cos chi).
 
 
-class _Knot(NamedTuple):
-    """A point of the altitude profile: path length, altitude (down), whether a slope change
-    there may be blended, and the speed near it."""
-
-    s: float
-    d: float
-    blend: bool
-    v_near: float
-
-
 class _Blend(NamedTuple):
     """One piece of the altitude profile from ``s_from`` on: d = d_ref + slope w + q w^2 with
     w = s - s_ref (m, down)."""
@@ -166,7 +153,7 @@ class _Interval(NamedTuple):
 
     sa: float
     sb: float
-    piece: "_Piece"
+    piece: Piece
     blend: _Blend
     cap: float
     alpha: float
@@ -201,78 +188,6 @@ class _Atom(NamedTuple):
 def _atom(ta, tb, sa, v, acc, pc, al: _Blend) -> _Atom:
     return _Atom(ta, tb, sa, v, acc, pc.arc, pc.x0, pc.y0, pc.tx, pc.ty, pc.nx, pc.ny,
                  pc.rho if pc.arc else 1.0, pc.s0, al.s_ref, al.d_ref, al.slope, al.q)
-
-
-def _lay_out(route: Route):
-    """2. The horizontal pieces along the path length s, with the altitude knots, the
-    passages (s, seq) and the stops: ``(pieces, knots, passes, stops, s_total)``."""
-    st, links = route.st, route.links
-    dirs = fillets(st, links)
-    pieces: list[_Piece] = []
-    s = 0.0
-
-    def arc(x0, y0, chi, sg, r, ang, seq, v, label):
-        pieces.append(_Piece(True, x0, y0, chi, sg, r, s, r * ang, seq, v, label))
-        return s + r * ang
-
-    s0 = st[0]
-    knots = [_Knot(0.0, s0.d, False, 0.0)]
-    passes = [(0.0, q) for q in s0.passes]
-    stops = [0.0] if s0.stop else []
-    for i, ln in enumerate(links):
-        a, b = st[i], st[i + 1]
-        if ln.arc:
-            s = arc(a.x, a.y, ln.chi, ln.sigma, ln.r, ln.angle, ln.seq, ln.v, ln.label)
-        elif ln.steep:
-            dx, dy, dd = b.x - a.x, b.y - a.y, b.d - a.d
-            L3 = math.sqrt(dx * dx + dy * dy + dd * dd)
-            pieces.append(_Piece(False, a.x, a.y, dx / L3, dy / L3, 0.0, s, L3, ln.seq, ln.v,
-                                 "line", h=math.hypot(dx, dy) / L3))
-            s += L3
-        elif dirs[i] is not None:
-            ux, uy, L = dirs[i]
-            length = L - a.fl - b.fl
-            if length > 1e-12:
-                pieces.append(_Piece(False, a.x + a.fl * ux, a.y + a.fl * uy, ux, uy, 0.0, s,
-                                     length, ln.seq, ln.v, "line"))
-                s += length
-        s_b = s
-        if b.fillet is not None:
-            chi, sg, rho, th = b.fillet
-            ux, uy, _ = dirs[i]
-            x0, y0 = b.x - b.fl * ux, b.y - b.fl * uy
-            s = s_b = arc(x0, y0, chi, sg, rho, 0.5 * th, ln.seq, ln.v, "fillet")
-            xm, ym, chim = arc_point(x0, y0, chi, sg, rho, 0.5 * th)
-            nxt = links[i + 1]
-            s = arc(xm, ym, chim, sg, rho, 0.5 * th, nxt.seq, nxt.v, "fillet")
-        if b.knot:
-            v_near = max(ln.v, links[i + 1].v if i + 1 < len(links) else 0.0)
-            knots.append(_Knot(s_b, b.d, not b.stop, v_near))
-        passes += [(s_b, q) for q in b.passes]
-        if b.stop:
-            stops.append(s_b)
-    return pieces, knots, passes, stops, s
-
-
-class _Piece:
-    """A horizontal piece over path length [s0, s0 + L]: a line or an arc."""
-
-    __slots__ = ("arc", "x0", "y0", "tx", "ty", "nx", "ny", "rho", "s0", "L", "seq", "v",
-                 "label", "h", "sigma", "chi")
-
-    def __init__(self, arc, x0, y0, chi_or_tx, ty_or_sigma, rho, s0, L, seq, v, label, h=1.0):
-        self.arc, self.x0, self.y0, self.s0, self.L = arc, x0, y0, s0, L
-        self.seq, self.v, self.label, self.h = seq, v, label, h
-        if arc:
-            chi, sg = chi_or_tx, ty_or_sigma
-            self.tx, self.ty = math.cos(chi), math.sin(chi)
-            self.nx, self.ny = -sg * self.ty, sg * self.tx       # towards the centre
-            self.rho, self.sigma, self.chi = rho, sg, chi
-        else:
-            self.tx, self.ty = chi_or_tx, ty_or_sigma            # |t| = h (< 1 if steep)
-            self.nx = self.ny = 0.0
-            self.rho, self.sigma = 0.0, 0.0
-            self.chi = math.atan2(self.ty, self.tx) if h > 0.0 else 0.0
 
 
 class MissionReference:
@@ -339,7 +254,7 @@ class MissionReference:
     # -- construction -------------------------------------------------------------------------
 
     def _build(self, route: Route, v_start: float):
-        pieces, knots, passes, stops, s = _lay_out(route)
+        pieces, knots, passes, stops, s = lay_out(route)
         self._pieces = pieces
         self._s_total = s
         # 3. Altitude (down, m) as a function of s: linear between knots, parabolic blends.
@@ -481,7 +396,7 @@ class MissionReference:
             centre=None, v_max=0.0))
         return segments
 
-    def _altitude(self, knots: list[_Knot]) -> list[_Blend]:
+    def _altitude(self, knots: list[Knot]) -> list[_Blend]:
         """The altitude profile: linear between the knots, with parabolic blends around the
         slope changes."""
         n = len(knots)
@@ -581,81 +496,3 @@ class MissionReference:
     def segments(self) -> list[Segment]:
         """The path's pieces in order, ending with the hold (see :class:`Segment`)."""
         return list(self._segments)
-
-
-# ---------------------------------------------------------------------------------------------
-# The references of the flight modes.
-#
-# Station keeping. An airship this size has no control authority at rest (the surfaces need
-# airspeed; the in-process check braked to rest, stalled at 2 m/s and drifted off at 15 m/s), so
-# it keeps station as a fixed-wing aircraft does: circling at speed, on a circle of
-# MIS_HOLD_RADIUS (the helix's 955 m by default, which it flies well).
-
-ORBIT_TURNS = 1000.0
-"""Turns of a station-keeping circle: about 80 h at 20 m/s, for ever for a flight."""
-
-
-def home_of(params: dict) -> Home:
-    """The geodetic origin of the NED frame from the HOME_* parameters."""
-    return Home(params["HOME_LAT"], params["HOME_LON"], params["HOME_ALT"])
-
-
-def orbit_item(params: dict, p_on, course: float, alt_ned: float) -> msn.MissionItem:
-    """A loiter item whose circle of MIS_HOLD_RADIUS passes through ``p_on`` (NED) tangent to
-    ``course`` (rad), turning right, at the height ``alt_ned`` (NED down)."""
-    r = params["MIS_HOLD_RADIUS"]
-    centre = [p_on[0] - r * math.sin(course), p_on[1] + r * math.cos(course), alt_ned]
-    return msn.item_at(centre, home_of(params), command=msn.NAV_LOITER_TURNS,
-                       param1=ORBIT_TURNS, param3=r)
-
-
-def end_orbit(params: dict, nav: list[msn.MissionItem], p0) -> msn.MissionItem:
-    """Where the mission's position items ``nav`` end: the last loiter's circle again, or a
-    circle through the last waypoint along the course that arrives there."""
-    home = home_of(params)
-    last = nav[-1]
-    if last.command == msn.NAV_LOITER_TURNS:
-        return replace(last, param1=ORBIT_TURNS)
-    before = nav[-2].ned(home) if len(nav) > 1 else np.asarray(p0, dtype=float)
-    end = last.ned(home)
-    d = end - before
-    course = math.atan2(d[1], d[0]) if math.hypot(d[0], d[1]) > 1.0 else 0.0
-    return orbit_item(params, end, course, end[2])
-
-
-def _reference(params: dict, items, t0: float, p0, v0, start_seq: int = 0) -> MissionReference:
-    """The reference through ``items`` with the MIS_* speed and acceleration bounds."""
-    p = params
-    return MissionReference(items, home_of(p), t0, p0, v0, speed=p["MIS_SPEED"],
-                            accel_lat=p["MIS_ACC_LAT"], accel_lon=p["MIS_ACC_LON"],
-                            climb_max=p["MIS_CLIMB_MAX"], start_seq=start_seq)
-
-
-def hold_reference(params: dict, t: float, p_n, v_n, yaw: float) -> MissionReference:
-    """HOLD: a circle through the present position ``p_n`` along the present course (of the
-    velocity ``v_n``, NED; the heading ``yaw`` when hardly moving), from time ``t``."""
-    course = math.atan2(v_n[1], v_n[0]) if math.hypot(v_n[0], v_n[1]) > 0.5 else yaw
-    orbit = orbit_item(params, p_n, course, float(p_n[2]))
-    return _reference(params, [orbit], t, p_n, v_n)
-
-
-def auto_reference(params: dict, mission: list[msn.MissionItem], current: int, t: float, p_n,
-                   v_n) -> MissionReference | None:
-    """AUTO: the mission from item ``current`` on, flown from the present position ``p_n``
-    and velocity ``v_n`` (NED) from time ``t``, ending on a station-keeping circle; None when
-    no position item is left. ValueError when the mission cannot be flown."""
-    home = home_of(params)
-    p0 = np.array(p_n, dtype=float)
-    nav = [it for it in mission[current:] if it.is_nav]
-    if not nav:  # cleared, or current past the last position item
-        return None
-    first = nav[0]
-    if np.linalg.norm(first.ned(home) - p0) < params["MIS_JOIN_DIST"]:
-        # Close to the first item: the reference starts on it at the mission speed and the
-        # vehicle joins it, as the paper's helix starts 64 m from the airship at V_h; an
-        # approach leg that short would force the reference through a corner far slower than
-        # the hull can fly.
-        p0 = first.ned(home)
-        v_n = np.array([params["MIS_SPEED"], 0.0, 0.0])  # only its magnitude is used
-    return _reference(params, list(mission) + [end_orbit(params, nav, p0)], t, p0, v_n,
-                      start_seq=current)

@@ -5,12 +5,14 @@ docstring states the semantics).
 A route is a list of stations (points the path passes: waypoints, tangent points, stops) and
 the links between them (straight legs, or arcs on a loiter circle); :func:`fillets` sizes each
 corner's circular fillet, the largest whose tangent length fits within half of each adjacent
-leg.
+leg; :func:`lay_out` turns the route into horizontal pieces along the path length with the
+altitude knots, passages and stops that the reference's timing is built on.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 MERGE_DIST = 1.0
 """A waypoint this close (m, 3-D) to the previous waypoint or p0 is reached there."""
@@ -277,3 +279,85 @@ def fillets(st, links):
 
 
 # ---------------------------------------------------------------------------------------------
+
+
+class Knot(NamedTuple):
+    """A point of the altitude profile: path length, altitude (down), whether a slope change
+    there may be blended, and the speed near it."""
+
+    s: float
+    d: float
+    blend: bool
+    v_near: float
+
+
+class Piece:
+    """A horizontal piece over path length [s0, s0 + L]: a line or an arc."""
+
+    __slots__ = ("arc", "x0", "y0", "tx", "ty", "nx", "ny", "rho", "s0", "L", "seq", "v",
+                 "label", "h", "sigma", "chi")
+
+    def __init__(self, arc, x0, y0, chi_or_tx, ty_or_sigma, rho, s0, L, seq, v, label, h=1.0):
+        self.arc, self.x0, self.y0, self.s0, self.L = arc, x0, y0, s0, L
+        self.seq, self.v, self.label, self.h = seq, v, label, h
+        if arc:
+            chi, sg = chi_or_tx, ty_or_sigma
+            self.tx, self.ty = math.cos(chi), math.sin(chi)
+            self.nx, self.ny = -sg * self.ty, sg * self.tx       # towards the centre
+            self.rho, self.sigma, self.chi = rho, sg, chi
+        else:
+            self.tx, self.ty = chi_or_tx, ty_or_sigma            # |t| = h (< 1 if steep)
+            self.nx = self.ny = 0.0
+            self.rho, self.sigma = 0.0, 0.0
+            self.chi = math.atan2(self.ty, self.tx) if h > 0.0 else 0.0
+
+
+def lay_out(route: Route):
+    """2. The horizontal pieces along the path length s, with the altitude knots, the
+    passages (s, seq) and the stops: ``(pieces, knots, passes, stops, s_total)``."""
+    st, links = route.st, route.links
+    dirs = fillets(st, links)
+    pieces: list[Piece] = []
+    s = 0.0
+
+    def arc(x0, y0, chi, sg, r, ang, seq, v, label):
+        pieces.append(Piece(True, x0, y0, chi, sg, r, s, r * ang, seq, v, label))
+        return s + r * ang
+
+    s0 = st[0]
+    knots = [Knot(0.0, s0.d, False, 0.0)]
+    passes = [(0.0, q) for q in s0.passes]
+    stops = [0.0] if s0.stop else []
+    for i, ln in enumerate(links):
+        a, b = st[i], st[i + 1]
+        if ln.arc:
+            s = arc(a.x, a.y, ln.chi, ln.sigma, ln.r, ln.angle, ln.seq, ln.v, ln.label)
+        elif ln.steep:
+            dx, dy, dd = b.x - a.x, b.y - a.y, b.d - a.d
+            L3 = math.sqrt(dx * dx + dy * dy + dd * dd)
+            pieces.append(Piece(False, a.x, a.y, dx / L3, dy / L3, 0.0, s, L3, ln.seq, ln.v,
+                                 "line", h=math.hypot(dx, dy) / L3))
+            s += L3
+        elif dirs[i] is not None:
+            ux, uy, L = dirs[i]
+            length = L - a.fl - b.fl
+            if length > 1e-12:
+                pieces.append(Piece(False, a.x + a.fl * ux, a.y + a.fl * uy, ux, uy, 0.0, s,
+                                     length, ln.seq, ln.v, "line"))
+                s += length
+        s_b = s
+        if b.fillet is not None:
+            chi, sg, rho, th = b.fillet
+            ux, uy, _ = dirs[i]
+            x0, y0 = b.x - b.fl * ux, b.y - b.fl * uy
+            s = s_b = arc(x0, y0, chi, sg, rho, 0.5 * th, ln.seq, ln.v, "fillet")
+            xm, ym, chim = arc_point(x0, y0, chi, sg, rho, 0.5 * th)
+            nxt = links[i + 1]
+            s = arc(xm, ym, chim, sg, rho, 0.5 * th, nxt.seq, nxt.v, "fillet")
+        if b.knot:
+            v_near = max(ln.v, links[i + 1].v if i + 1 < len(links) else 0.0)
+            knots.append(Knot(s_b, b.d, not b.stop, v_near))
+        passes += [(s_b, q) for q in b.passes]
+        if b.stop:
+            stops.append(s_b)
+    return pieces, knots, passes, stops, s

@@ -38,7 +38,7 @@ from airship.mission.trajectory import Helix
 from airship.physics import frames
 from airship.physics.dynamics import A_EL, A_ER, A_RB, A_RU, A_TP, A_TS, N_ACT
 from airship.physics.vehicle import VehicleProfile
-from autopilot.control import reference as ref
+from autopilot.control import modes as ref
 from autopilot.control.core import AutopilotCore, Measurement, TickLog
 from params import table
 

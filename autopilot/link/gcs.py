@@ -38,7 +38,7 @@ import time
 from airship.physics import frames
 from airship.io import mavlink as mav
 from airship.mission import geodesy as geo
-from autopilot.control.reference import home_of
+from autopilot.control.modes import home_of
 from autopilot.flight.vehicle import AUTO, MODE_NUMBERS, MODES, Say, Vehicle
 from params import table
 

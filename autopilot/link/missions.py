@@ -59,8 +59,6 @@ from airship.mission.items import (
     check_mission,
 )
 from autopilot.link import store
-STORE_FORMAT = "mission"
-FIELDS = [f.name for f in dataclasses.fields(MissionItem)]
 """Order of an item's fields in the store file (each item is a list of them)."""
 
 _D = mav.dialect
@@ -195,13 +193,6 @@ class MissionServer:
         return _D.MAVLink_mission_current_message(
             self.current, n if n else _UINT16_MAX, mission_state, mission_mode)
 
-    def item_reached_msg(self, seq: int):
-        """MISSION_ITEM_REACHED for ``seq`` (broadcast it: "Monitor Mission Progress")."""
-        if not isinstance(seq, int) or not 0 <= seq <= _UINT16_MAX:
-            raise ValueError(f"seq must be an integer in 0..65535, got {seq!r}")
-        return _D.MAVLink_mission_item_reached_message(seq)
-
-    # -- protocol -----------------------------------------------------------------------------
     def handle(self, msg, src: tuple[int, int], now: float) -> Out:
         """Answer one decoded message from ``src`` = (system, component) at time ``now`` (s).
 
@@ -396,18 +387,16 @@ class MissionServer:
     def _save(self, items, current: int) -> None:
         if self.store_path is None:
             return
-        store.save(self.store_path, STORE_FORMAT,
-                   {"fields": FIELDS, "items": [_item_row(it) for it in items],
-                    "current": current})
+        store.save(self.store_path, store.MISSION_FORMAT, store.mission_data(items, current))
 
     def _load(self) -> None:
         if self.store_path is None:
             return
         try:
-            data = store.load(self.store_path, STORE_FORMAT)
+            data = store.load(self.store_path, store.MISSION_FORMAT)
             if data is None:
                 return
-            items, current = _parse_store(data)
+            items, current = store.mission_from_data(data)
         except store.StoreError as exc:
             self._say(mav.MAV_SEVERITY_ERROR, f"Mission store not used, starting empty: {exc}")
             return
@@ -462,46 +451,3 @@ def _from_float_item(m) -> MissionItem:
                        param2=float(m.param2), param3=float(m.param3), param4=float(m.param4),
                        x=_float_param(m.x, position), y=_float_param(m.y, position),
                        z=float(m.z), autocontinue=int(m.autocontinue))
-
-
-def _json_float(v: float):
-    # The store writes strict JSON: NaN (an allowed yaw) and infinities travel as text.
-    v = float(v)
-    return v if math.isfinite(v) else repr(v)
-
-
-def _item_row(it: MissionItem) -> list:
-    return [int(it.command), int(it.frame), _json_float(it.param1), _json_float(it.param2),
-            _json_float(it.param3), _json_float(it.param4), int(it.x), int(it.y),
-            _json_float(it.z), int(it.autocontinue)]
-
-
-_FLOAT_TEXT = {"nan": math.nan, "inf": math.inf, "-inf": -math.inf}
-
-
-def _parse_store(data) -> tuple[list[MissionItem], int]:
-    """Items and current from a store's data; StoreError if it is not a mission's layout."""
-    def bad(why: str):
-        return store.StoreError(f"mission store: {why}")
-
-    if not isinstance(data, dict) or data.get("fields") != FIELDS:
-        raise bad("unknown layout")
-    rows, current = data.get("items"), data.get("current")
-    if not isinstance(rows, list) or not isinstance(current, int) or isinstance(current, bool):
-        raise bad("unknown layout")
-    items = []
-    for k, row in enumerate(rows):
-        if not isinstance(row, list) or len(row) != len(FIELDS):
-            raise bad(f"item {k} has the wrong shape")
-        vals = []
-        for name, v in zip(FIELDS, row, strict=True):
-            if name in ("param1", "param2", "param3", "param4", "z"):
-                v = _FLOAT_TEXT.get(v, v) if isinstance(v, str) else v
-                if isinstance(v, bool) or not isinstance(v, (int, float)):
-                    raise bad(f"item {k}: {name} is not a number")
-                v = float(v)
-            elif isinstance(v, bool) or not isinstance(v, int):
-                raise bad(f"item {k}: {name} is not an integer")
-            vals.append(v)
-        items.append(MissionItem(**dict(zip(FIELDS, vals, strict=True))))
-    return items, current

@@ -14,7 +14,12 @@ import hashlib
 import json
 import os
 import tempfile
+import dataclasses
+import math
 from pathlib import Path
+
+from airship.mission.items import MissionItem
+from params import table
 
 VERSION = 1
 
@@ -113,3 +118,85 @@ def load_last_good(path: str | os.PathLike, fmt: str):
             data = None
         taken = "the last good version" if data is not None else "the defaults"
         return data, f"{exc}; using {taken}"
+
+
+# ---------------------------------------------------------------------------------------------
+# What is kept: the parameters set over MAVLink, and the mission.
+
+class ParamStore:
+    """The values set over MAVLink, kept across restarts (atomic, crash-safe): :meth:`values`
+    are ``start`` (the defaults and the ready set) with the stored values over them."""
+
+    def __init__(self, path: Path, start: dict):
+        self.path = path
+        self.start = dict(start)
+        data, self.note = load_last_good(path, "params")
+        self.saved: dict = {}
+        self.refused: list[str] = []
+        for name, value in (data or {}).items():
+            try:
+                self.saved[name] = table.BY_NAME[name].check(value)
+            except KeyError:
+                self.refused.append(f"stored parameter {name!r} no longer exists")
+            except ValueError as exc:
+                self.refused.append(f"stored {exc}")
+
+    def values(self) -> dict:
+        return {**self.start, **self.saved}
+
+    def save(self, params: dict) -> None:
+        self.saved = {k: v for k, v in params.items() if self.start.get(k) != v}
+        save(self.path, "params", self.saved)
+
+
+MISSION_FORMAT = "mission"
+MISSION_FIELDS = [f.name for f in dataclasses.fields(MissionItem)]
+
+
+def mission_data(items, current: int) -> dict:
+    """The mission as the store keeps it: the field names, one row per item, the current."""
+    return {"fields": MISSION_FIELDS, "items": [_item_row(it) for it in items],
+            "current": current}
+
+
+def _json_float(v: float):
+    # The store writes strict JSON: NaN (an allowed yaw) and infinities travel as text.
+    v = float(v)
+    return v if math.isfinite(v) else repr(v)
+
+
+def _item_row(it: MissionItem) -> list:
+    return [int(it.command), int(it.frame), _json_float(it.param1), _json_float(it.param2),
+            _json_float(it.param3), _json_float(it.param4), int(it.x), int(it.y),
+            _json_float(it.z), int(it.autocontinue)]
+
+
+_FLOAT_TEXT = {"nan": math.nan, "inf": math.inf, "-inf": -math.inf}
+
+
+def mission_from_data(data) -> tuple[list[MissionItem], int]:
+    """Items and current from a store's data; StoreError if it is not a mission's layout."""
+    def bad(why: str):
+        return StoreError(f"mission store: {why}")
+
+    if not isinstance(data, dict) or data.get("fields") != MISSION_FIELDS:
+        raise bad("unknown layout")
+    rows, current = data.get("items"), data.get("current")
+    if not isinstance(rows, list) or not isinstance(current, int) or isinstance(current, bool):
+        raise bad("unknown layout")
+    items = []
+    for k, row in enumerate(rows):
+        if not isinstance(row, list) or len(row) != len(MISSION_FIELDS):
+            raise bad(f"item {k} has the wrong shape")
+        vals = []
+        for name, v in zip(MISSION_FIELDS, row, strict=True):
+            if name in ("param1", "param2", "param3", "param4", "z"):
+                v = _FLOAT_TEXT.get(v, v) if isinstance(v, str) else v
+                if isinstance(v, bool) or not isinstance(v, (int, float)):
+                    raise bad(f"item {k}: {name} is not a number")
+                v = float(v)
+            elif isinstance(v, bool) or not isinstance(v, int):
+                raise bad(f"item {k}: {name} is not an integer")
+            vals.append(v)
+        items.append(MissionItem(**dict(zip(MISSION_FIELDS, vals, strict=True))))
+    return items, current

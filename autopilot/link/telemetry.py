@@ -1,15 +1,16 @@
 """The autopilot's Zenoh telemetry: the signals of every control tick, decimated.
 
 :class:`Telemetry` is called on every control tick (100 Hz) with the tick's
-:class:`~autopilot.control.core.Measurement` and :class:`~autopilot.control.core.TickLog`, the scheduler's
-timing dict and the vehicle's status dict; it publishes each topic of :attr:`Telemetry.TOPICS`
+:class:`~autopilot.control.core.Measurement` and :class:`~autopilot.control.core.TickLog`,
+the scheduler's timing dict and the vehicle's status dict; it publishes each topic of
+:data:`airship.topics.AUTOPILOT`
 at its rate in **simulated** time (``t``), and ``status`` also at once when it changes. A tick
 with nothing due costs two comparisons and a dict comparison; a due tick builds the payloads,
 encodes them (:func:`airship.io.zenoh_link.encode`) and hands them to zenoh with congestion
 control DROP, so that no subscriber, slow or absent, ever holds the control loop.
 
-``Telemetry.TOPICS`` is the single declaration the topic documentation (docs/telemetry.md,
-``gcs_tools.ground.telemetry.telemetry_md``) is generated from.
+The topics are declared once, in :mod:`airship.topics` (docs/telemetry.md is generated from
+them).
 """
 
 from __future__ import annotations
@@ -20,65 +21,9 @@ import time
 from airship.physics import dynamics as D
 from airship.physics import frames
 from airship.io import zenoh_link as Z
-from airship.io.zenoh_link import Field, TopicSpec
+from airship import topics
 
-F = Field
-_STATE = (
-    F("p_n", "m", "NED", 3, "position of the centre of volume"),
-    F("v_n", "m/s", "NED", 3, "inertial velocity"),
-    F("v_b", "m/s", "body", 3, "inertial velocity in body axes (u, v, w)"),
-    F("euler", "rad", "body to NED", 3, "ZYX Euler angles (roll, pitch, yaw)"),
-    F("q", "", "body to NED", 4, "attitude quaternion, scalar first"),
-    F("w_b", "rad/s", "body", 3, "body rates (p, q, r)"),
-    F("airspeed", "m/s", "", 1, "true airspeed"),
-    F("alpha", "rad", "body", 1, "angle of attack"),
-    F("beta", "rad", "body", 1, "sideslip angle"),
-)
-_ACT = tuple(F(n, n.rsplit("_", 1)[1], "actuator", 1, text)
-             for n, text in zip(D.ACT_NAMES, (
-                 "port propeller thrust command", "starboard propeller thrust command",
-                 "propeller tilt command", "left elevator command", "right elevator command",
-                 "upper rudder command", "lower rudder command"), strict=True))
-
-TOPICS: dict[str, TopicSpec] = {s.name: s for s in (
-    TopicSpec("state", 10.0, _STATE, "the measurements the tick ran on"),
-    TopicSpec("reference", 10.0, (
-        F("p_r", "m", "NED", 3, "reference position xi_r(t)"),
-        F("eta_d", "rad", "body to NED", 3, "desired ZYX attitude from the guidance"),
-    ), "what the vehicle is asked to follow"),
-    TopicSpec("tracking_error", 10.0, (
-        F("e_p", "m", "NED", 3, "position error p_n - p_r"),
-        F("e_p_norm", "m", "", 1, "norm of p_n - p_r"),
-        F("e_eta", "rad", "body to NED", 3, "attitude error eta - eta_d, wrapped to [-pi, pi)"),
-    ), "tracking errors of the tick"),
-    TopicSpec("observer", 10.0, (
-        F("f_hat", "m/s^2, rad/s^2", "body", 6,
-          "disturbance observer estimate (u, v, w, p, q, r), eq. (13)"),
-        F("d_hat", "rad/s^2", "body", 3,
-          "adaptive estimate of the attitude law, eq. (51) (zero for laws without one)"),
-    ), "disturbance estimates"),
-    TopicSpec("wind_estimate", 10.0, (
-        F("v_w_hat", "m/s", "NED", 3, "wind observer estimate, eqs. (70)-(71)"),
-    ), "wind observer"),
-    TopicSpec("actuators", 10.0, _ACT + (
-        F("demand", "N, N m", "body", 6, "force and moment demand U (X, Y, Z, L, M, N), eq. (56)"),
-        F("achieved", "N, N m", "body", 6, "force and moment the commands produce"),
-        F("saturated", "", "", 1, "true when an actuator is at a position limit"),
-    ), "allocated commands (order of airship.physics.dynamics.ACT_NAMES)"),
-    TopicSpec("timing", 1.0, (
-        F("...", "", "", 1, "every key of the scheduler's timing dict, as given (e.g. ticks, "
-                            "overruns, jitter statistics)"),
-        F("telemetry_cost_us_mean", "us", "", 1, "mean cost of a due publish call"),
-        F("telemetry_cost_us_max", "us", "", 1, "largest cost of a due publish call"),
-        F("telemetry_errors", "", "", 1, "puts that failed (counted, never raised)"),
-    ), "control loop timing", priority="data_low", passthrough=True),
-    TopicSpec("status", 1.0, (
-        F("...", "", "", 1, "every key of the status dict, as given (e.g. mode, armed, "
-                            "failsafe, mission_current, mission_count)"),
-    ), "vehicle status; also published on the tick it changes", priority="interactive_high",
-        express=True, on_change=True, passthrough=True),
-)}
-del F
+TOPICS = topics.AUTOPILOT
 
 
 class Telemetry(Z.RatePublisher):
@@ -166,7 +111,8 @@ class Telemetry(Z.RatePublisher):
         q = Z.vec(m.q)
         v_b = Z.vec(m.v_b)
         eta = Z.vec(log.eta) if log is not None else list(frames.euler_from_quat(m.q))
-        return {"p_n": Z.vec(m.p_n), "v_n": frames.ned_from_body(m.q, v_b), "v_b": v_b, "euler": eta, "q": q,
+        return {"p_n": Z.vec(m.p_n), "v_n": frames.ned_from_body(m.q, v_b), "v_b": v_b,
+                "euler": eta, "q": q,
                 "w_b": Z.vec(m.w_b), "airspeed": float(m.airspeed), "alpha": float(m.alpha),
                 "beta": float(m.beta)}
 

@@ -20,7 +20,7 @@ from airship.physics import vehicle as V
 from airship.physics.constants import DEG
 from gcs_tools.cli import mission as mission_cli
 from gcs_tools.cli import vehicle as vehicle_cli
-from gcs_tools.ground import telemetry as telemetry_tools
+from gcs_tools.cli import telemetry as telemetry_cli
 from gcs_tools.cli.argtypes import integer, number
 
 
@@ -113,7 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     mission_sub = mission_cli.add_parser(sub)
     vehicle_cli.add_parsers(sub, mission_sub)
-    telemetry_tools.add_parsers(sub)  # monitor, record
+    telemetry_cli.add_parsers(sub)  # monitor, record
 
     p = sub.add_parser("fly", help="fly the helix through SITL and autopilot processes")
     p.add_argument("--scenario", choices=("nominal", "I", "II", "III"), default="I")

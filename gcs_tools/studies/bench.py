@@ -8,6 +8,8 @@
   the same with the seeded turbulence field on;
 - ``control``: median (and p99) cost of one autopilot tick (guidance, observers, laws,
   allocation) and the in-process closed-loop realtime factor of DO-BSMC2 in Scenario III;
+- ``parts``: the allocators, the MAVLink HIL paths and the references, one call each
+  (:mod:`gcs_tools.studies.bench_parts`);
 - ``lockstep``: the two-process (SITL + autopilot over MAVLink, ``gcs_tools.rig``)
   lockstep realtime factor of DO-BSMC2 in Scenario I flying the helix for 120 s, with the
   telemetry off, on (Zenoh), and on at SCHED_CTRL_HZ 20; the SITL's achieved speed-up and the
@@ -182,7 +184,7 @@ def _subscribers(rig, n: int, timeout: float = 30.0) -> list[tuple[subprocess.Po
     for k in range(n):
         log = open(rig.dir / f"record{k}.log", "w+b")
         subs.append((subprocess.Popen(
-            [sys.executable, "-m", "gcs_tools.ground.telemetry", "record", os.devnull,
+            [sys.executable, "-m", "gcs_tools.cli", "record", os.devnull,
              "--instance", str(rig.instance)], stdout=log, stderr=subprocess.STDOUT), log))
 
     def ready():
@@ -332,8 +334,11 @@ def _section(fn) -> dict:
 
 
 def run_bench(out_path: str | None = None) -> int:
+    from gcs_tools.studies.bench_parts import parts_bench
+
     result = {"machine": machine(), "plant": _section(plant_bench),
-              "control": _section(control_bench), "lockstep": _section(lockstep_bench),
+              "control": _section(control_bench), "parts": _section(parts_bench),
+              "lockstep": _section(lockstep_bench),
               "realtime": _section(realtime_bench),
               "targets": {"rk4_step_us": 20.0, "open_loop_sim_s_per_wall_s": 5000.0,
                           "control_cycle_us": 200.0, "closed_loop_realtime_factor": 300.0,

@@ -58,7 +58,7 @@ def run_fly(scenario: str, controller: str, vehicle: str = "paper-dt", duration:
     from gcs_tools.studies.metrics import metrics
     from gcs_tools.studies.plots import write_figures
     from gcs_tools.rig import SitlRig, last_json, wait_ready
-    from gcs_tools.ground.telemetry import RecordedFlight
+    from gcs_tools.ground.record import RecordedFlight
 
     outdir = Path(out)
     outdir.mkdir(parents=True, exist_ok=True)
@@ -93,7 +93,7 @@ def run_fly(scenario: str, controller: str, vehicle: str = "paper-dt", duration:
         say(f"fly: vehicle up ({vehicle}, scenario {scenario}, s = {disturbance_scale:g})")
         with open(outdir / "processes" / "record.log", "wb") as log:
             recorder = subprocess.Popen(
-                [sys.executable, "-m", "gcs_tools.ground.telemetry", "record", str(record_path),
+                [sys.executable, "-m", "gcs_tools.cli", "record", str(record_path),
                  "--instance", str(rig.instance)], stdout=subprocess.DEVNULL, stderr=log)
 
         refused = [f"{n}: {why}" for n, v in values.items()
