@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 
 @dataclass(frozen=True)
@@ -46,10 +47,18 @@ class Helix:
     def sample(self, t: float) -> np.ndarray:
         """(3, 3): the rows position (m), velocity (m/s) and acceleration (m/s^2) in NED at
         time t (``p, v, a = helix.sample(t)``)."""
-        w, vh = self.omega, self.v_h
-        c, s = math.cos(w * t), math.sin(w * t)
-        return np.array(((self.start[0] + vh * s / w, self.start[1] + vh * (1.0 - c) / w,
-                          self.start[2] - self.v_z * t),
-                         (vh * c, vh * s, -self.v_z),
-                         (-vh * w * s, vh * w * c, 0.0)))
+        x0, y0, z0 = self.start
+        return _helix(float(x0), float(y0), float(z0), self.v_h, self.v_z, self.omega,
+                      float(t))
+
+
+@njit(cache=True)
+def _helix(x0, y0, z0, vh, vz, w, t):
+    """Eq. (66) and its derivatives at time t, compiled (the reference is sampled every tick)."""
+    c, s = math.cos(w * t), math.sin(w * t)
+    out = np.empty((3, 3))
+    out[0, 0], out[0, 1], out[0, 2] = x0 + vh * s / w, y0 + vh * (1.0 - c) / w, z0 - vz * t
+    out[1, 0], out[1, 1], out[1, 2] = vh * c, vh * s, -vz
+    out[2, 0], out[2, 1], out[2, 2] = -vh * w * s, vh * w * c, 0.0
+    return out
 

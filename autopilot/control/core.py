@@ -116,13 +116,19 @@ def model_acceleration(P, Minv, q, v_b, w_b, v_w):
     x[S.VB] = v_b
     x[S.WB] = w_b
     f_model = D.body_forces(x, np.zeros(D.N_ACT), v_w, (0.0, 0.0, 0.0), P)[0]
-    free = np.empty(6)
+    return _times(Minv, f_model)
+
+
+@njit(cache=True)
+def _times(A, x):
+    """A x of a 6 x 6 matrix and a 6-vector (the sums in index order)."""
+    out = np.empty(6)
     for i in range(6):
         s = 0.0
         for j in range(6):
-            s += Minv[i, j] * f_model[j]
-        free[i] = s
-    return free
+            s += A[i, j] * x[j]
+        out[i] = s
+    return out
 
 
 @njit(cache=True)
@@ -139,32 +145,16 @@ def force_demand(lim, law, free, f_hat, M):
     for i in range(6):
         a = lim.acc_max[i]
         if lim.limit_share:
-            share[i] = _clip(law[i] - free[i], -a, a)
+            share[i] = problem.clip(law[i] - free[i], -a, a)
         else:
-            share[i] = _clip(law[i], -a, a) - free[i]
+            share[i] = problem.clip(law[i], -a, a) - free[i]
         if lim.compensate:
             share[i] -= f_hat[i]
     s = 0.0
     for j in range(6):
         s += M[1, j] * share[j]
     share[1] = -(s - M[1, 1] * share[1]) / M[1, 1]
-    demand = np.empty(6)
-    for i in range(6):
-        s = 0.0
-        for j in range(6):
-            s += M[i, j] * share[j]
-        demand[i] = s
-    return demand
-
-
-@njit(cache=True)
-def _clip(x, lo, hi):
-    """np.clip of one value (NaN passes)."""
-    if x < lo:
-        return lo
-    if x > hi:
-        return hi
-    return x
+    return _times(M, share)
 
 
 @njit(cache=True)
@@ -228,15 +218,10 @@ def _achieved(out, c, airspeed, P, Minv):
     c.act[:] = cmd
     qbar = 0.5 * P[V.I_RHO] * airspeed**2
     fc = D.f_control(cmd, qbar, P)
-    g_u = np.empty(6)
     achieved = out[L_ACHIEVED]
     for i in range(6):
         achieved[i] = fc[i]
-        s = 0.0
-        for j in range(6):
-            s += Minv[i, j] * fc[j]
-        g_u[i] = s
-    observers.ndo_record(c.ndo, g_u)
+    observers.ndo_record(c.ndo, _times(Minv, fc))
 
 
 @njit(cache=True)

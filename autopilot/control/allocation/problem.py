@@ -40,7 +40,7 @@ STATE = np.dtype([
 
 
 @njit(cache=True)
-def _clip(x, lo, hi):
+def clip(x, lo, hi):
     """np.clip of one value (NaN passes)."""
     if x < lo:
         return lo
@@ -98,7 +98,7 @@ def build(act, demand, qbar, dt, P, mu_step, tilt, n):
             for i in range(N_ROWS):
                 B[i, j] = jac[ROWS[i], j + 1]
     for j in range(n):
-        u_p[j] = _clip(0.0, lo[j], hi[j])
+        u_p[j] = clip(0.0, lo[j], hi[j])
     return B, v, lo, hi, u_p
 
 
