@@ -165,7 +165,7 @@ def mode_then_arm(ground: GroundClient, mode: int = 5) -> None:
     from airship.io import mavlink as mav
     for what, send in (("mode", lambda: ground.set_mode(mode)), ("arm", ground.arm)):
         if send().result != mav.dialect.MAV_RESULT_ACCEPTED:
-            ground._pump(0.2)
+            ground.pump(0.2)
             raise RuntimeError(f"{what} refused: {ground.texts[-2:]}")
 
 

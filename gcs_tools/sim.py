@@ -72,7 +72,7 @@ def _measurement(plant: Plant, out: np.ndarray, wire: bool) -> Measurement:
     the wire rounds it, with ``wire``)."""
     if wire:
         tu = mav.usec(float(out[S.S_T]))
-        if tu > mav._UINT64_MAX or not mav.wire_round_sensors(out):
+        if tu > mav.TIME_USEC_MAX or not mav.wire_round_sensors(out):
             # The reference path, for its errors (the wire refuses these values).
             return mav.wire_round_trip_measurement(tu, *plant.sensors())
         out[S.S_T] = tu / 1e6

@@ -248,16 +248,3 @@ class Server:
         stats.late_p99_ms = float(np.percentile(late, 99) * 1e3) if late else 0.0
         stats.link = self.codec.stats()
         return np.array(times), np.array(states)
-
-
-def serve_lockstep(profile: VehicleProfile, scenario: Scenario, duration: float,
-                   sitl_port: int, autopilot_port: int, resend_after: float = 0.5,
-                   give_up_after: float = 30.0, record_every: int = 10, wait_armed=True):
-    """Fly ``duration`` seconds in lockstep; ``(times, states, stats)``."""
-    server = Server(profile, scenario, sitl_port, autopilot_port)
-    try:
-        times, states = server.lockstep(duration, resend_after, give_up_after, record_every,
-                                        wait_armed)
-    finally:
-        server.close()
-    return times, states, server.stats

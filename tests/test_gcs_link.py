@@ -60,7 +60,7 @@ def link():
         out = []
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            out += g._pump(0.05)
+            out += g.pump(0.05)
         return out
 
     yield v, gcs, g, pump, saved

@@ -123,7 +123,7 @@ def test_an_unsupported_command_is_refused_by_name_and_the_mission_kept(vehicle_
     g, items = vehicle_with_mission
     bad = items[:2] + [MissionItem(command=d.MAV_CMD_NAV_TAKEOFF, x=1, y=1, z=100.0)]
     assert g.mission_upload(bad) == d.MAV_MISSION_UNSUPPORTED
-    g._pump(0.3)
+    g.pump(0.3)
     assert any("NAV_TAKEOFF" in t for t in g.texts), g.texts
     assert_same_mission(g.mission_download(), items)
 
@@ -165,7 +165,7 @@ def test_an_upload_abandoned_half_way_times_out_and_the_mission_is_kept(vehicle_
     t0 = time.monotonic()
     repeats = 0
     while True:
-        msgs = g._pump(0.2)
+        msgs = g.pump(0.2)
         repeats += sum(x.get_type() == "MISSION_REQUEST_INT" and x.seq == 2 for x in msgs)
         acks = [x for x in msgs if x.get_type() == "MISSION_ACK"]
         if acks:
@@ -173,6 +173,6 @@ def test_an_upload_abandoned_half_way_times_out_and_the_mission_is_kept(vehicle_
             break
         assert time.monotonic() - t0 < 30, "the vehicle never gave up"
     assert repeats >= 1
-    g._pump(0.5)
+    g.pump(0.5)
     assert any("timed out" in t or "cancel" in t.lower() for t in g.texts), g.texts
     assert_same_mission(g.mission_download(), items)

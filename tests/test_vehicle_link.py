@@ -60,7 +60,7 @@ def test_streams_follow_set_message_interval(rig):
         g.received.clear()
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            g._pump(0.05)
+            g.pump(0.05)
         return sum(m.get_type() == kind for m in g.received) / seconds
 
     ack = g.command(d.MAV_CMD_SET_MESSAGE_INTERVAL, d.MAVLINK_MSG_ID_ATTITUDE, 50_000)
@@ -111,7 +111,7 @@ def test_a_set_value_survives_kill_9_and_a_cut_off_store_is_never_taken(rig):
         g2.wait_heartbeat(30)
         assert g2.param_get("VEL_K3") == 2.5  # the previous version had it already
         assert g2.param_get("ATT_K1") == 0.5  # ... but not the last set
-        g2._pump(0.5)
+        g2.pump(0.5)
         assert any("not a complete store file" in t and "last good" in t for t in g2.texts)
     finally:
         g2.close()
@@ -126,7 +126,7 @@ def test_a_set_value_survives_kill_9_and_a_cut_off_store_is_never_taken(rig):
     try:
         g3.wait_heartbeat(30)
         assert g3.param_get("VEL_K3") == 4.0
-        g3._pump(0.5)
+        g3.pump(0.5)
         assert any("using the defaults" in t for t in g3.texts)
     finally:
         g3.close()

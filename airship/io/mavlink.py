@@ -104,7 +104,7 @@ _F_ACT = struct.Struct(f"<{N_ACT}f")
 _NO_COVARIANCE = [math.nan] * 21  # ODOMETRY: NaN marks an unknown covariance
 _INT16_MAX = 32767
 _UINT16_MAX = 65535
-_UINT64_MAX = 2**64 - 1
+TIME_USEC_MAX = 2**64 - 1  # time_usec is uint64
 _F32_OVERFLOW = 2.0**128 - 2.0**103  # the smallest magnitude that rounds to float32 infinity
 
 
@@ -305,7 +305,7 @@ def usec(t: float) -> int:
 
 def _check_usec(time_usec) -> int:
     tu = operator.index(time_usec)
-    if not 0 <= tu <= _UINT64_MAX:
+    if not 0 <= tu <= TIME_USEC_MAX:
         raise ValueError(f"time_usec must be in 0..2^64-1, got {tu}")
     return tu
 

@@ -180,7 +180,7 @@ def _ack(g, ack, what: str) -> int:
     if ack.result == d.MAV_RESULT_ACCEPTED:
         print(f"{what}: accepted")
         return 0
-    g._pump(0.2)
+    g.pump(0.2)
     why = g.texts[-1] if g.texts else ""
     return _fail(f"{what}: {RESULTS.get(ack.result, ack.result)} {why}".rstrip())
 
@@ -216,7 +216,7 @@ def cmd_mission_upload(args) -> int:
     with _client(args) as g:
         n = len(g.texts)
         result = g.mission_upload(items, args.timeout)
-        g._pump(0.2)
+        g.pump(0.2)
     if result != d.MAV_MISSION_ACCEPTED:
         why = "; ".join(g.texts[n:])
         return _fail(f"upload refused: {MISSION_RESULTS.get(result, result)} {why}".rstrip())

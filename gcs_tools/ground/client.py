@@ -66,7 +66,9 @@ class GroundClient:
             except OSError:
                 pass
 
-    def _pump(self, timeout: float) -> list:
+    def pump(self, timeout: float) -> list:
+        """Heartbeat when due, then read one datagram (waiting at most ``timeout`` s): the
+        messages in it, after this client has taken note of them."""
         self._beat()
         self.sock.settimeout(max(1e-3, timeout))
         try:
@@ -109,7 +111,7 @@ class GroundClient:
             if poke is not None and now >= next_poke:
                 poke()
                 next_poke = now + 0.5
-            for m in self._pump(min(0.1, max(0.0, end - now))):
+            for m in self.pump(min(0.1, max(0.0, end - now))):
                 if m.get_type() == kind and (cond is None or cond(m)):
                     return m
             if sim_end is not None:
@@ -133,7 +135,7 @@ class GroundClient:
         while self.sim_time < t:
             if time.monotonic() > end:
                 raise Timeout(f"simulated time stuck at {self.sim_time:.2f} s (< {t:g} s)")
-            self._pump(0.1)
+            self.pump(0.1)
         return self.sim_time
 
     def _text(self, m) -> None:
@@ -157,7 +159,7 @@ class GroundClient:
         end = time.monotonic() + timeout
         last = time.monotonic()
         while time.monotonic() < end:
-            for m in self._pump(0.1):
+            for m in self.pump(0.1):
                 if m.get_type() == "PARAM_VALUE":
                     got[m.param_index] = m
                     count = m.param_count
@@ -184,7 +186,7 @@ class GroundClient:
         m = self.wait("PARAM_VALUE", lambda m: m.param_id == name, timeout,
                       poke=lambda: self.send(d.MAVLink_param_set_message(
                           1, 1, name.encode(), float(value), d.MAV_PARAM_TYPE_REAL32)))
-        self._pump(0.05)
+        self.pump(0.05)
         refusals = [t for t in self.texts[n_texts:] if "refused" in t and name in t]
         want = struct.unpack("<f", struct.pack("<f", float(value)))[0]  # PARAM_VALUE: float32
         ok = m.param_value == want
@@ -216,7 +218,7 @@ class GroundClient:
         self.send(d.MAVLink_mission_count_message(1, 1, len(items), 0))
         end = time.monotonic() + timeout
         while time.monotonic() < end:
-            for m in self._pump(0.2):
+            for m in self.pump(0.2):
                 kind = m.get_type()
                 if kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST") and \
                         0 <= m.seq < len(items):

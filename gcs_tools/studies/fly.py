@@ -115,7 +115,7 @@ def run_fly(scenario: str, controller: str, vehicle: str = "paper-dt", duration:
         say("fly: armed in AUTO")
         t_fly = time.monotonic()
         while rig.sitl.poll() is None:
-            g._pump(0.2)
+            g.pump(0.2)
             _progress(g.sim_time, duration, time.monotonic() - t_fly)
             if time.monotonic() - t_fly > SITL_MAX_WALL:
                 raise RuntimeError("the flight did not end in time")
