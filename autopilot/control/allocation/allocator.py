@@ -21,9 +21,9 @@ class ActiveSetAllocator:
     gamma : float
         WLS weight of the virtual-control error (ignored by ``"sls"``).
     max_iter : int
-        Iteration bound per solve: it sets the worst-case time (about 0.5 us per WLS
-        iteration, 30-50 us per SLS iteration, for k = 5, n = 7). On running out the best
-        feasible point so far is returned with ``converged=False``.
+        Iteration bound per solve: it sets the worst-case time (one small linear solve per
+        WLS iteration, one SVD per SLS iteration; costs in BENCHMARKS.md). On running out the
+        best feasible point so far is returned with ``converged=False``.
     W_u, W_v : array_like, optional
         Default weights, shapes (n,) and (k,); a call may override them.
     """
