@@ -276,7 +276,7 @@ class Plant:
     Parameters
     ----------
     profile : VehicleProfile
-        The vehicle (paper Table 1 and the spec's profiles).
+        The vehicle (paper Table 1 and the profiles of docs/spec/vehicle.md).
     env : Environment
         Disturbance, uncertainty and wind.
     x0 : ndarray, shape (14,)

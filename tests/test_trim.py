@@ -99,7 +99,7 @@ def test_scenario_one_pitch_is_beyond_authority_for_every_profile():
         assert axes["M"].beyond, prof.name
         # The pitch authority is a few percent of the disturbance at most.
         assert max(axes["M"].positive, axes["M"].negative) < 0.1 * 0.1
-    # The disturbance as force is the spec's M_a f.
+    # The disturbance as force, M_a f (docs/spec/scenarios.md §6.8).
     np.testing.assert_allclose(
         disturbance_forces(V.PAPER, PAPER_DISTURBANCE),
         [129e3, -102e3, 39e3, 3.0e6, 25.7e6, 24.5e6], rtol=0.01)

@@ -1,4 +1,4 @@
-"""Vehicle profiles: the paper's airship (Table 1) and the variants the spec defines.
+"""Vehicle profiles: the paper's airship (Table 1) and the variants docs/spec/vehicle.md defines.
 
 Each profile is a frozen dataclass; every field carries its unit and its source in the field
 metadata (``"paper"``, or ``"ASSUMED: ..."`` with the reason). Three profiles are defined here

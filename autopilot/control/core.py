@@ -64,6 +64,7 @@ CORE = np.dtype([
 ])
 """Every block's gains and state, one record."""
 
+
 def _layout(fields) -> dict:
     """Named slices (an int for a scalar) of consecutive float64 fields ``(name, size)``."""
     out, i = {}, 0

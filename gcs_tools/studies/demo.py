@@ -142,7 +142,7 @@ def _md_report(trims, auth, flight, wall, closed=None, mavlink=None) -> str:
     lines = ["# Airship flight stack: demo report", "",
              "The paper's helix flown by DO-BSMC2 through Scenario III over MAVLink, then the "
              "profiles, trims and authority of the paper's airship (Table 1 with the force "
-             "terms of the spec) and an open-loop flight of the helix trim.", ""]
+             "terms of docs/spec) and an open-loop flight of the helix trim.", ""]
     if mavlink is not None:
         lines += _mavlink_section(mavlink, closed)
     lines += ["## Trims", "",
