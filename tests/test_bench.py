@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from gcs_tools.studies import bench
 from gcs_tools.rig import last_json
 
@@ -25,6 +27,7 @@ def test_a_failed_flight_is_recorded_not_raised(monkeypatch, tmp_path):
     assert bench._section(lambda: 1 / 0) == {"error": "ZeroDivisionError: division by zero"}
 
 
+@pytest.mark.slow
 def test_short_lockstep_flight(tmp_path):
     res = bench.rig_flight(tmp_path / "rig", 2.0, telemetry=False,
                            autopilot_args=["--arm", "--mode", "AUTO"], timeout=60.0)

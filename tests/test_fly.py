@@ -45,6 +45,7 @@ def in_process():
     return {**metrics(f), "rms_after_150": _rms_after(f.arrays(), 150.0)}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("form", ["loiter", "waypoints"])
 def test_the_uploaded_helix_flies_like_the_analytic_one(tmp_path, in_process, form):
     m = run_fly("I", "do-bsmc2", duration=DURATION, out=str(tmp_path), form=form,

@@ -40,6 +40,7 @@ def fly_two_processes(tmp_path, scenario, scale, duration, sitl_args=()):
     return np.load(log), json.loads(sitl.stdout), json.loads(out)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario, scale", [("I", 0.0127)])
 def test_two_processes_fly_the_harness_flight_to_the_bit(tmp_path, scenario, scale):
     log, sitl_stats, ap_stats = fly_two_processes(tmp_path, scenario, scale, 120.0)
@@ -60,6 +61,7 @@ def test_two_processes_fly_the_harness_flight_to_the_bit(tmp_path, scenario, sca
     assert np.linalg.norm(a["p"][-1] - a["p_r"][-1]) < 20.0
 
 
+@pytest.mark.slow
 def test_lockstep_flies_the_same_at_any_pace(tmp_path):
     fast, fast_stats, _ = fly_two_processes(tmp_path / "fast", "I", 0.0127, 20.0)
     slow, slow_stats, _ = fly_two_processes(tmp_path / "slow", "I", 0.0127, 20.0,

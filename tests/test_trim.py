@@ -121,6 +121,7 @@ def test_authority_reflects_the_actuators():
         axis_authority(V.PAPER, -1.0)
 
 
+@pytest.mark.slow
 def test_largest_holdable_scale_is_well_below_one():
     s_dt = largest_scale(V.PAPER_DT, PAPER_DISTURBANCE, tol=0.002)
     assert 0.005 < s_dt < 0.05
