@@ -96,16 +96,18 @@ def main(argv=None) -> int:
     params = store.ParamStore(state_dir / PARAMS_FILE, start)
     vehicle = Vehicle(V.get_profile(args.vehicle), params.values(), reference=args.reference,
                       arm_at_first_data=args.arm)
-    notes = []  # what the stores say at boot, for every station to hear
+    say = _Announcer()
     for text in ([params.note] if params.note else []) + params.refused:
-        notes.append(Say(Severity.WARNING, f"Params: {text}"))
+        say(Severity.WARNING, f"Params: {text}")
         print(f"autopilot: {text}", file=sys.stderr)
-    missions = _mission_server(state_dir / MISSION_FILE, vehicle, notes)
+    missions = _mission_server(state_dir / MISSION_FILE, vehicle, say)
+    notes = tuple(say.said)  # what the stores said at boot, for every station to hear
     if mode is not None:
         out = vehicle.set_mode(mode)
         if not out.ok:
             print(f"autopilot: --mode {args.mode}: {out.text}", file=sys.stderr)
             return 2
+        say.said += out.said
     sitl_port, hil_port = mav.hil_ports(args.instance)
     listen = (GCS_LISTEN_PORT + 10 * args.instance if args.gcs_listen_port is None
               else args.gcs_listen_port)
@@ -127,8 +129,7 @@ def main(argv=None) -> int:
         print(f"autopilot: cannot bind UDP port {args.hil_port or hil_port}: {exc.strerror}",
               file=sys.stderr)
         return 2
-    gcs.say(notes)
-    missions.statustext = gcs.statustext  # from now on the link says it at once
+    say.to(gcs)
     warm_up(vehicle)
 
     def _stop(signum, frame):
@@ -162,14 +163,32 @@ def warm_up(vehicle: Vehicle) -> None:
                           airspeed=18.0, alpha=0.0, beta=0.0))
 
 
-def _mission_server(path: Path, vehicle: Vehicle, notes: list):
-    """The mission protocol, with the stored mission in force from the start; what its store
-    says at boot goes to ``notes``."""
+class _Announcer:
+    """What the process says: kept until the ground link exists, then said through it."""
+
+    def __init__(self):
+        self.said: list[Say] = []
+        self._link = None
+
+    def __call__(self, severity: int, text: str) -> None:
+        if self._link is None:
+            self.said.append(Say(Severity(severity), text))
+        else:
+            self._link.statustext(severity, text)
+
+    def to(self, link) -> None:
+        """From now on through ``link``, which first hears what was said so far."""
+        link.say(self.said)
+        self._link = link
+
+
+def _mission_server(path: Path, vehicle: Vehicle, say):
+    """The mission protocol, with the stored mission in force from the start; it speaks
+    through ``say(severity, text)``."""
     from autopilot.link.missions import MissionServer
 
-    server = MissionServer(str(path), on_change=vehicle.set_mission,
-                           statustext=lambda severity, text: notes.append(
-                               Say(Severity(severity), text)), on_current=vehicle.set_current)
+    server = MissionServer(str(path), on_change=vehicle.set_mission, statustext=say,
+                           on_current=vehicle.set_current)
     vehicle.set_mission(server.items, server.current)
     return server
 

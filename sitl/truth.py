@@ -23,7 +23,6 @@ from sitl import environment as E
 from sitl.plant import aero_uncertainty, air_motion, gust_started
 
 
-TOPICS = topics.SITL
 
 
 def uncertainty_force(plant) -> np.ndarray:
@@ -43,7 +42,7 @@ class SitlTruth(Z.RatePublisher):
     listening on ``endpoints(instance)["sitl"]``.
     """
 
-    TOPICS = TOPICS
+    TOPICS = topics.SITL
     KEY = Z.SITL_KEY
     ENDPOINT = "sitl"
 

@@ -9,7 +9,7 @@ import pytest
 
 from airship.physics import dynamics as D
 from airship.physics import vehicle as V
-from autopilot.control.allocation import solve_wls
+from autopilot.control.allocation import problem, solve_wls
 from autopilot.control.core import AutopilotCore
 from gcs_tools.sim import fly, measure
 from gcs_tools.studies.metrics import metrics
@@ -138,7 +138,7 @@ def test_each_tick_logs_its_allocation_problem_and_result(profile):
     # The allocation problem is the one linearised about the previous command (rows X, Z,
     # L, M, N; one thrust column when the thrusts are equal).
     qbar = 0.5 * profile.rho * m.airspeed**2
-    jac = D.control_jacobian(prev, qbar, profile)[[0, 2, 3, 4, 5]]
+    jac = D.control_jacobian(prev, qbar, profile)[list(problem.ROWS)]
     if not profile.diff_thrust:
         jac = np.column_stack([jac[:, 0] + jac[:, 1], jac[:, 2:]])
     np.testing.assert_array_equal(log.B, jac)
@@ -155,6 +155,8 @@ def test_each_tick_logs_its_allocation_problem_and_result(profile):
     np.testing.assert_allclose(cold.u, log.u, rtol=1e-9, atol=1e-9 * np.abs(log.hi).max())
     # The log: the force the command gives, the estimate, no side force asked for.
     np.testing.assert_array_equal(log.achieved, D.f_control(cmd, qbar, V.pack(profile)))
+    minv = np.linalg.inv(D.mass_matrix(profile))
+    np.testing.assert_allclose(log.g_u, minv @ log.achieved, rtol=1e-12, atol=1e-15)
     np.testing.assert_array_equal(log.f_hat, core.estimates.f_hat)
     assert abs(log.demand[1]) <= 1e-9 * np.abs(log.demand).max()
     c = cmd.tolist()

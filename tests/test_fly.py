@@ -19,14 +19,13 @@ import math
 import numpy as np
 import pytest
 
+from airship import topics
 from airship.physics import vehicle as V
-from autopilot.link.telemetry import TOPICS as AUTOPILOT_TOPICS
 from gcs_tools.studies.fly import run_fly
 from gcs_tools.sim import fly
 from gcs_tools.studies.metrics import metrics
 from gcs_tools.ground.record import flight_arrays, load_record
 from sitl.scenarios import get_scenario
-from sitl.truth import TOPICS as SITL_TOPICS
 
 SCALE = 0.0075
 DURATION = 600.0
@@ -68,8 +67,8 @@ def test_the_uploaded_helix_flies_like_the_analytic_one(tmp_path, in_process, fo
 
     # A separate recorder process got every documented topic at its documented rate.
     rec = load_record(tmp_path / "telemetry.jsonl")
-    for prefix, topics in (("", AUTOPILOT_TOPICS), ("sitl/", SITL_TOPICS)):
-        for name, spec in topics.items():
+    for prefix, declared in (("", topics.AUTOPILOT), ("sitl/", topics.SITL)):
+        for name, spec in declared.items():
             n = len(rec[prefix + name]["t"])
             want = spec.rate_hz * DURATION
             most = math.inf if spec.on_change else 1.05 * want + 5  # also sent on change

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import socket
 import threading
 import time
 
@@ -164,3 +165,36 @@ def test_set_current_to_the_item_being_flown_flies_it_afresh(link):
     v.step(m)
     assert v.reference is not flown  # the same item, flown afresh
     assert g.command(d.MAV_CMD_DO_SET_MISSION_CURRENT, 7.0).result == d.MAV_RESULT_DENIED
+
+
+def test_the_loop_hands_what_a_tick_says_to_the_ground_stations():
+    # The HIL loop with its real links on loopback: one sensor datagram, one tick in which the
+    # vehicle arms (--arm); the station that has spoken hears "Armed in HOLD" from the loop.
+    from autopilot.link.hil import Autopilot
+    from gcs_tools.rig import free_udp_ports
+
+    sitl_port, hil_port = free_udp_ports(2)
+    v = Vehicle(V.PAPER_DT, table.load_set("do-bsmc2"), arm_at_first_data=True)
+    gcs = GcsLink(v, gcs_port=9)
+    g = GroundClient(port=gcs.sock.getsockname()[1])
+    loop = Autopilot(v, gcs, hil_port, sitl_port)
+    sitl = mav.Codec(src_system=1, src_component=2)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        g.pump(0.05)                 # the station speaks first (its heartbeat)
+        gcs.poll()
+        m = cruising()
+        tx.sendto(sitl.encode_datagram(mav.encode_sensors(
+            mav.usec(m.t), m.p_n, m.q, m.v_b, m.w_b, m.airspeed, m.alpha, m.beta)),
+            ("127.0.0.1", hil_port))
+        stats = loop.run(max_ticks=1)
+        assert stats["ticks"] == 1 and v.armed
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end and not any("Armed in HOLD" in t for t in g.texts):
+            g.pump(0.05)
+        assert any("Armed in HOLD" in t for t in g.texts), g.texts
+    finally:
+        tx.close()
+        loop.close()
+        g.close()
+        gcs.close()

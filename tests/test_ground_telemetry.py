@@ -15,12 +15,12 @@ import numpy as np
 import pytest
 from telemetry_rig import ENV, ROOT, STATUS, pace, tick, wait_until
 
+from airship import topics
 from airship.io import zenoh_link as Z
 from airship.physics import vehicle as V
 from autopilot.link.telemetry import Telemetry
 from gcs_tools import cli
 from gcs_tools.ground import record as T
-from sitl import truth as TR
 from sitl.plant import Plant
 from sitl.scenarios import get_scenario
 from sitl.truth import SitlTruth
@@ -71,7 +71,7 @@ def test_record_process_gets_every_topic_at_its_rate_and_loads_back(tmp_path):
     with open(out, "a") as f:
         f.write('{"key": "airship/5/v1/state", "payl')  # a record cut short
     data = T.load_record(out)
-    specs = {**Telemetry.TOPICS, **{"sitl/" + k: v for k, v in TR.TOPICS.items()}}
+    specs = {**topics.AUTOPILOT, **{"sitl/" + k: v for k, v in topics.SITL.items()}}
     assert set(data) == set(specs)
     for topic, spec in specs.items():
         cols = data[topic]

@@ -301,7 +301,7 @@ def test_we_read_pymavlinks_file(tmp_path):
 
 
 # ---------------------------------------------------------------------------------------------
-# `airship mission helix`, through a wrapper wired like gcs_tools/cli.py will be.
+# `airship mission helix`, through a parser wired as gcs_tools/cli/__init__.py wires it.
 
 
 def airship(*argv) -> int:

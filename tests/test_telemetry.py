@@ -14,6 +14,7 @@ import types
 import numpy as np
 import pytest
 
+from airship import topics
 from airship.physics import vehicle as V
 from airship.io import zenoh_link as Z
 from autopilot.link.telemetry import Telemetry
@@ -256,7 +257,7 @@ def test_sitl_truth_is_what_the_plant_applies():
     try:
         wait_until(lambda: all(truth.matching().values()), what="the subscriber")
         truth.publish(plant.t, plant)
-        wait_until(lambda: len(got) == len(TR.TOPICS), 10.0, "the truth samples")
+        wait_until(lambda: len(got) == len(topics.SITL), 10.0, "the truth samples")
     finally:
         sub.undeclare()
         truth.close()

@@ -112,7 +112,6 @@ NAV_FRAMES = {FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_GLOBAL,
 """Frames a position item may use: the _INT frames and their float aliases (MAVProxy files)."""
 LAT_MAX_E7 = 900_000_000
 LON_MAX_E7 = 1_800_000_000
-INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
 LOITER_TURNS_MAX = 1000.0
 LOITER_RADIUS_MIN_M = 50.0
 LOITER_RADIUS_MAX_M = 100e3
@@ -148,7 +147,7 @@ def _finite(v) -> bool:
 
 
 def _is_int32(v) -> bool:
-    return isinstance(v, numbers.Integral) and INT32_MIN <= v <= INT32_MAX
+    return isinstance(v, numbers.Integral) and geo.INT32_MIN <= v <= geo.INT32_MAX
 
 
 def check_item(item: MissionItem, names: Names = _no_names) -> tuple[int, str] | None:

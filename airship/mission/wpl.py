@@ -63,7 +63,6 @@ COLUMNS = ("INDEX", "CURRENT", "FRAME", "COMMAND", "P1", "P2", "P3", "P4", "X/LA
 _GEODETIC_FRAMES = {M.FRAME_GLOBAL, M.FRAME_GLOBAL_RELATIVE_ALT, M.FRAME_GLOBAL_INT,
                     M.FRAME_GLOBAL_RELATIVE_ALT_INT, M.FRAME_GLOBAL_TERRAIN_ALT,
                     M.FRAME_GLOBAL_TERRAIN_ALT_INT}
-_INT32_MAX = 2**31 - 1
 
 # Plain decimal numbers only: Python's float() would also take "1_0", "inf" and " 1".
 _INT_RE = re.compile(r"[+-]?\d+\Z")
@@ -112,8 +111,8 @@ def _item_line(index: int, it: M.MissionItem) -> str:
     where = f"item {index}"
     command = _check_int(it.command, f"{where}: command", 0, 65535)
     frame = _check_int(it.frame, f"{where}: frame", 0, 255)
-    x = _check_int(it.x, f"{where}: x (degE7)", -_INT32_MAX, _INT32_MAX)
-    y = _check_int(it.y, f"{where}: y (degE7)", -_INT32_MAX, _INT32_MAX)
+    x = _check_int(it.x, f"{where}: x (degE7)", -geo.INT32_MAX, geo.INT32_MAX)
+    y = _check_int(it.y, f"{where}: y (degE7)", -geo.INT32_MAX, geo.INT32_MAX)
     autocontinue = _check_int(it.autocontinue, f"{where}: autocontinue", 0, 1)
     params = []
     for k in range(1, 5):
@@ -199,7 +198,7 @@ def _parse_item(fields: list[str], expected_index: int, where: str) -> M.Mission
             raise ValueError(f"{where}: Y/LON must be within +-180 deg, got {fields[9]!r}")
     x, y = round(lat * 1e7), round(lon * 1e7)
     for v, c, t in ((x, "X/LAT", fields[8]), (y, "Y/LON", fields[9])):
-        if abs(v) > _INT32_MAX:
+        if abs(v) > geo.INT32_MAX:
             raise ValueError(f"{where}: {c} does not fit degE7 int32, got {t!r}")
     autocontinue = _parse_int(fields[11], COLUMNS[11], where)
     if autocontinue not in (0, 1):
@@ -353,7 +352,7 @@ def helix_mission(home: geo.Home, speed: float = 20.0, period: float | None = No
     helix = Helix(start=start, v_h=speed, v_z=climb, period=direction * period)
     end_down = start[2] - climb * duration
     for what, down in (("start", start[2]), ("final", end_down)):
-        if abs(home.alt_m - down) * 1e3 > _INT32_MAX:
+        if abs(home.alt_m - down) * 1e3 > geo.INT32_MAX:
             raise ValueError(f"the {what} altitude {home.alt_m - down:.6g} m does not fit "
                              "MAVLink's int32 mm")
 

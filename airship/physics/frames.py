@@ -13,13 +13,23 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, vectorize
+from numba import njit
 
 
-@vectorize(["float64(float64)"], cache=True)
+@njit(cache=True)
 def wrap(a):
-    """An angle in [-pi, pi) (docs/spec/frames.md §1.7); scalars and arrays, compiled or not."""
+    """An angle in [-pi, pi) (docs/spec/frames.md §1.7)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@njit(cache=True)
+def wrap_angles(a):
+    """:func:`wrap` of every angle of the array ``a`` (a new array of its shape)."""
+    out = np.empty_like(a)
+    flat, src = out.ravel(), a.ravel()
+    for i in range(src.size):
+        flat[i] = wrap(src[i])
+    return out
 
 
 @njit(cache=True)
@@ -108,7 +118,9 @@ def body_rates(phi, theta, eta_dot):
 
 @njit(cache=True)
 def euler_rate_matrix(phi, theta):
-    """J(eta) of paper eq. (4) as a row-major 9-tuple."""
+    """J(eta) of paper eq. (4) as a row-major 9-tuple (with tan theta; :func:`euler_rates`
+    forms J omega with sin theta / cos theta, which rounds differently: the attitude laws
+    use each where they always have, so that flights stay the same to the bit)."""
     sf, cf = math.sin(phi), math.cos(phi)
     ct, tt = math.cos(theta), math.tan(theta)
     return (1.0, sf * tt, cf * tt, 0.0, cf, -sf, 0.0, sf / ct, cf / ct)

@@ -77,7 +77,7 @@ def _layout(fields) -> dict:
 
 LOG_FIELDS = (
     ("t", 1), ("p_r", 3), ("eta", 3), ("eta_d", 3), ("f_hat", 6), ("d_hat", 3), ("v_w_hat", 3),
-    ("demand", 6), ("achieved", 6), ("saturated", 1), ("cmd", D.N_ACT),
+    ("demand", 6), ("achieved", 6), ("g_u", 6), ("saturated", 1), ("cmd", D.N_ACT),
     ("B", problem.N_ROWS * D.N_ACT), ("v", problem.N_ROWS), ("lo", D.N_ACT), ("hi", D.N_ACT),
     ("u_p", D.N_ACT), ("u", D.N_ACT), ("active", D.N_ACT), ("iterations", 1),
     ("converged", 1), ("bad_value", 1),
@@ -87,8 +87,8 @@ problem and result in their first n columns (B row major, 5 x 7)."""
 LOG = _layout(LOG_FIELDS)
 L_T, L_P_R, L_ETA, L_ETA_D = LOG["t"], LOG["p_r"], LOG["eta"], LOG["eta_d"]
 L_F_HAT, L_D_HAT, L_V_W_HAT = LOG["f_hat"], LOG["d_hat"], LOG["v_w_hat"]
-L_DEMAND, L_ACHIEVED, L_SATURATED, L_CMD = (LOG["demand"], LOG["achieved"], LOG["saturated"],
-                                           LOG["cmd"])
+L_DEMAND, L_ACHIEVED, L_G_U = LOG["demand"], LOG["achieved"], LOG["g_u"]
+L_SATURATED, L_CMD = LOG["saturated"], LOG["cmd"]
 L_B, L_V, L_LO, L_HI, L_U_P = LOG["B"], LOG["v"], LOG["lo"], LOG["hi"], LOG["u_p"]
 L_U, L_ACTIVE, L_ITERATIONS, L_CONVERGED, L_BAD = (LOG["u"], LOG["active"], LOG["iterations"],
                                                   LOG["converged"], LOG["bad_value"])
@@ -159,12 +159,11 @@ def force_demand(lim, law, free, f_hat, M):
 
 
 @njit(cache=True)
-def allocate(g, s, act, demand, airspeed, dt, P, out):
-    """The command for ``demand`` (:mod:`autopilot.control.allocation`), warm-started from
-    ``s``; the problem, the result and the command go to the log ``out``. Returns False on a
-    bad value in the problem (nothing allocated)."""
+def allocate(g, s, act, demand, qbar, dt, P, out):
+    """The command for ``demand`` at dynamic pressure ``qbar`` (:mod:`autopilot.control.
+    allocation`), warm-started from ``s``; the problem, the result and the command go to the
+    log ``out``. Returns False on a bad value in the problem (nothing allocated)."""
     n = g.n
-    qbar = 0.5 * P[V.I_RHO] * airspeed**2
     B, v, lo, hi, u_p = problem.build(act, demand, qbar, dt, P, g.mu_step, g.tilt, n)
     b = out[L_B]
     for i in range(problem.N_ROWS):
@@ -213,16 +212,17 @@ def _log_signals(out, t, eta, g, p_r, f_hat, d_hat, v_w, demand):
 
 
 @njit(cache=True)
-def _achieved(out, c, airspeed, P, Minv):
+def _achieved(out, c, qbar, P, Minv):
     """The force the command gives (into the log) and its G U for the observer."""
     cmd = out[L_CMD]
     c.act[:] = cmd
-    qbar = 0.5 * P[V.I_RHO] * airspeed**2
     fc = D.f_control(cmd, qbar, P)
     achieved = out[L_ACHIEVED]
     for i in range(6):
         achieved[i] = fc[i]
-    observers.ndo_record(c.ndo, _times(Minv, fc))
+    g_u = _times(Minv, fc)
+    out[L_G_U] = g_u
+    observers.ndo_record(c.ndo, g_u)
 
 
 @njit(cache=True)
@@ -257,9 +257,10 @@ def tick(core, meas, ref, P, M, Minv, log):
     observers.ndo_correct(c.ndo_l, c.ndo, dt_obs, nu, free)
     demand = force_demand(c.limits, law, free, c.ndo.f_hat, M)
     _log_signals(log, t, eta, g, p_r, c.ndo.f_hat, c.att.d_hat, v_w, demand)
-    if not allocate(c.alloc_gains, c.alloc, c.act, demand, meas[S.S_AIRSPEED], dt, P, log):
+    qbar = 0.5 * P[V.I_RHO] * meas[S.S_AIRSPEED]**2
+    if not allocate(c.alloc_gains, c.alloc, c.act, demand, qbar, dt, P, log):
         return False
-    _achieved(log, c, meas[S.S_AIRSPEED], P, Minv)
+    _achieved(log, c, qbar, P, Minv)
     return True
 
 
@@ -269,7 +270,8 @@ class TickLog:
 
     ``t`` (s), ``p_r`` (3,) m NED, ``eta`` and ``eta_d`` (3,) rad, ``f_hat`` (6,) m/s^2 and
     rad/s^2, ``d_hat`` (3,) rad/s^2, ``v_w_hat`` (3,) m/s NED, ``demand`` and ``achieved`` (6,)
-    N and N m, ``saturated``, ``cmd`` (7,) the physical actuator command; and the allocation:
+    N and N m, ``g_u`` (6,) M_a^-1 achieved (what the observer records for its next
+    correction), ``saturated``, ``cmd`` (7,) the physical actuator command; and the allocation:
     ``B`` (5, n), ``v`` (5,), ``lo``, ``hi``, ``u_p``, ``u``, ``active`` (n,), ``iterations``,
     ``converged``.
     """
@@ -298,6 +300,7 @@ class TickLog:
     v_w_hat = property(lambda self: self.values[L_V_W_HAT])
     demand = property(lambda self: self.values[L_DEMAND])
     achieved = property(lambda self: self.values[L_ACHIEVED])
+    g_u = property(lambda self: self.values[L_G_U])
     saturated = property(lambda self: bool(self.values[L_SATURATED]))
     cmd = property(lambda self: self.values[L_CMD])
     B = property(lambda self: self.values[L_B].reshape(problem.N_ROWS, D.N_ACT)[:, :self.n])

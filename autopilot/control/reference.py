@@ -193,7 +193,8 @@ def _atom(ta, tb, sa, v, acc, pc, al: _Blend) -> _Atom:
 class MissionReference:
     """Smooth reference xi_r(t) from a mission; see the module docstring for the semantics.
 
-    ``sample(t) -> (p, v, a)`` (NED m, m/s, m/s^2), like :class:`airship.mission.trajectory.Helix`.
+    ``sample(t) -> (3, 3)`` position, velocity, acceleration (NED m, m/s, m/s^2), like
+    :class:`airship.mission.trajectory.Helix`.
     ``current(t)``: seq of the item being flown to. ``passages``: (time, seq) of every nav item
     at or after ``start_seq``, in time order. ``t_end``: when the reference comes to rest at
     the last point. ``segments()``: the path's pieces.

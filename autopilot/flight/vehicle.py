@@ -9,7 +9,7 @@ name for MAV_TYPE_AIRSHIP (docs/ground-stations.md): 0 LAND, 1 MANUAL, 2 VELOCIT
 - **HOLD**: keep station circling: a circle of MIS_HOLD_RADIUS through the present position
   along the present course, at the present height and MIS_SPEED (an airship has no control
   authority at rest).
-- **AUTO**: fly the mission (:func:`autopilot.control.reference.auto_reference`) from the
+- **AUTO**: fly the mission (:func:`autopilot.control.modes.auto_reference`) from the
   position where AUTO began, then keep station circling where it ends (the last loiter's
   circle, or a circle through the last waypoint); or, when the autopilot was started with
   ``--reference helix``, the paper's analytic helix of eq. (66) on the simulation clock (the
@@ -38,7 +38,7 @@ from airship.mission.trajectory import Helix
 from airship.physics import frames
 from airship.physics.dynamics import A_EL, A_ER, A_RB, A_RU, A_TP, A_TS, N_ACT
 from airship.physics.vehicle import VehicleProfile
-from autopilot.control import modes as ref
+from autopilot.control import modes
 from autopilot.control.core import AutopilotCore, Measurement, TickLog
 from params import table
 
@@ -232,7 +232,8 @@ class Vehicle:
 
     @property
     def log(self) -> TickLog | None:
-        """The controller's last tick, or None (disarmed, MANUAL, before the first)."""
+        """The controller's last tick: None while disarmed or before the first armed tick; in
+        MANUAL the last tick flown before it (the loop does not run in MANUAL)."""
         return None if self._core is None else self._core.last
 
     # -- internals ---------------------------------------------------------------------------
@@ -259,7 +260,8 @@ class Vehicle:
             return Helix()
         if self.mode == AUTO:
             try:
-                out = ref.auto_reference(p, self.mission, self.mission_current, m.t, m.p_n, v_n)
+                out = modes.auto_reference(p, self.mission, self.mission_current, m.t, m.p_n,
+                                           v_n)
             except ValueError as exc:
                 self.mode = HOLD
                 said.append(Say(Severity.ERROR, f"AUTO: mission cannot be flown ({exc}); HOLD"))
@@ -268,7 +270,7 @@ class Vehicle:
                     return out
                 self.mode = HOLD
                 said.append(Say(Severity.WARNING, "AUTO: no position item left to fly; HOLD"))
-        return ref.hold_reference(p, m.t, m.p_n, v_n, frames.euler_from_quat(m.q)[2])
+        return modes.hold_reference(p, m.t, m.p_n, v_n, frames.euler_from_quat(m.q)[2])
 
     def _progress(self, t: float, reached: list) -> None:
         """Mission items the reference has reached by ``t``, in order."""

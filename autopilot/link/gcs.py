@@ -93,7 +93,7 @@ def _for_us(msg) -> bool:
 
 
 def _int16(x: float) -> int:
-    return int(max(-32768, min(32767, round(x))))
+    return geo.clip_int(round(x), -32768, 32767)
 
 
 class GcsLink:
@@ -163,7 +163,7 @@ class GcsLink:
 
     # -- the loop ----------------------------------------------------------------------------
     def poll(self, t_sim: float | None = None) -> None:
-        """Answer what arrived, send what the vehicle has to say and the streams that are due.
+        """Answer what arrived and send the streams that are due.
 
         ``t_sim`` (s) stamps the streams; None keeps the last stamp (no tick since).
         """
@@ -253,10 +253,10 @@ class GcsLink:
         elif mid == "SET_MODE":
             if msg.target_system in (0, 1):
                 out = self.vehicle.set_mode(int(msg.custom_mode))
-                self.say(out.said)
                 if not out.ok:
                     self.statustext(d.MAV_SEVERITY_WARNING, out.text)
                 self._send([self._build(d.MAVLINK_MSG_ID_HEARTBEAT)])
+                self.say(out.said)
         elif mid == "MANUAL_CONTROL":
             if msg.target in (0, 1):
                 self.vehicle.set_manual(msg.x, msg.z, msg.r)
@@ -304,15 +304,14 @@ class GcsLink:
     def _command(self, msg, addr) -> None:
         cmd = msg.command
         v = self.vehicle
-        result, why = d.MAV_RESULT_ACCEPTED, ""
+        result, why, said = d.MAV_RESULT_ACCEPTED, "", ()
         if cmd == d.MAV_CMD_COMPONENT_ARM_DISARM:
             if msg.param1 == 1.0:
                 ok, why, said = v.arm()
             elif msg.param1 == 0.0:
                 ok, why, said = v.disarm()
             else:
-                ok, why, said = False, f"ARM_DISARM: param1 must be 0 or 1, got {msg.param1:g}", ()
-            self.say(said)
+                ok, why = False, f"ARM_DISARM: param1 must be 0 or 1, got {msg.param1:g}"
             result = d.MAV_RESULT_ACCEPTED if ok else (
                 d.MAV_RESULT_TEMPORARILY_REJECTED if why.startswith("PreArm")
                 else d.MAV_RESULT_DENIED)
@@ -325,7 +324,6 @@ class GcsLink:
                 result, why = d.MAV_RESULT_DENIED, f"DO_SET_MODE: mode {custom:g} not a number"
             else:
                 ok, why, said = v.set_mode(int(custom))
-                self.say(said)
                 result = d.MAV_RESULT_ACCEPTED if ok else d.MAV_RESULT_DENIED
         elif cmd in (d.MAV_CMD_REQUEST_MESSAGE, d.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
                      d.MAV_CMD_GET_HOME_POSITION):
@@ -374,6 +372,7 @@ class GcsLink:
         self._ack(cmd, result, addr, msg)
         if cmd in (d.MAV_CMD_COMPONENT_ARM_DISARM, d.MAV_CMD_DO_SET_MODE):
             self._send([self._build(d.MAVLINK_MSG_ID_HEARTBEAT)])  # the new state at once
+        self.say(said)  # what the vehicle says about it, after the answer
 
     def _ack(self, cmd, result, addr, msg) -> None:
         h = msg.get_header()

@@ -59,7 +59,6 @@ from airship.mission.items import (
     check_mission,
 )
 from autopilot.link import store
-"""Order of an item's fields in the store file (each item is a list of them)."""
 
 _D = mav.dialect
 _MISSION = _D.MAV_MISSION_TYPE_MISSION

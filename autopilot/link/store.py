@@ -151,6 +151,7 @@ class ParamStore:
 
 MISSION_FORMAT = "mission"
 MISSION_FIELDS = [f.name for f in dataclasses.fields(MissionItem)]
+"""Order of an item's fields in the store file (each item is a list of them)."""
 
 
 def mission_data(items, current: int) -> dict:

@@ -23,7 +23,6 @@ from airship.physics import frames
 from airship.io import zenoh_link as Z
 from airship import topics
 
-TOPICS = topics.AUTOPILOT
 
 
 class Telemetry(Z.RatePublisher):
@@ -46,7 +45,7 @@ class Telemetry(Z.RatePublisher):
     and ``last_error``.
     """
 
-    TOPICS = TOPICS
+    TOPICS = topics.AUTOPILOT
     KEY = Z.AUTOPILOT_KEY
     ENDPOINT = "autopilot"
 
@@ -127,7 +126,7 @@ class Telemetry(Z.RatePublisher):
         if log is None or m is None:
             return None
         e = [a - b for a, b in zip(Z.vec(m.p_n), Z.vec(log.p_r), strict=True)]
-        de = Z.vec(frames.wrap(log.eta - log.eta_d))
+        de = Z.vec(frames.wrap_angles(log.eta - log.eta_d))
         return {"e_p": e, "e_p_norm": math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]),
                 "e_eta": de}
 

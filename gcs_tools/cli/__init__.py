@@ -264,6 +264,3 @@ def main(argv=None) -> int:
     parser.error(f"unknown command {args.command!r}")
     return 2
 
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -24,14 +24,17 @@ def number(kind: str, low: float | None = None, strict: bool = False, allow_inf=
     return parse
 
 
-def integer(kind: str, low: int):
+def integer(kind: str, low: int, high: int | None = None):
+    """argparse type: an integer >= ``low`` (and <= ``high``)."""
+
     def parse(text: str) -> int:
         try:
             val = int(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{kind} must be an integer, got {text!r}") from None
-        if val < low:
-            raise argparse.ArgumentTypeError(f"{kind} must be >= {low}, got {text!r}")
+        if val < low or (high is not None and val > high):
+            rng = f">= {low}" if high is None else f"in {low}..{high}"
+            raise argparse.ArgumentTypeError(f"{kind} must be {rng}, got {text!r}")
         return val
 
     return parse

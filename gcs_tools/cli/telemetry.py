@@ -8,37 +8,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 
 from airship.io.zenoh_link import ZenohLinkError
 from gcs_tools.ground.monitor import monitor
+from gcs_tools.cli.argtypes import integer, number
 from gcs_tools.ground.record import record
-
-
-def _int(kind: str, low: int, high: int | None = None):
-    def parse(text: str) -> int:
-        try:
-            val = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{kind} must be an integer, got {text!r}") from None
-        if val < low or (high is not None and val > high):
-            rng = f">= {low}" if high is None else f"in {low}..{high}"
-            raise argparse.ArgumentTypeError(f"{kind} must be {rng}, got {text!r}")
-        return val
-
-    return parse
-
-
-def _seconds(text: str) -> float:
-    try:
-        val = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"duration must be a number, got {text!r}") from None
-    if not (math.isfinite(val) and val > 0.0):
-        raise argparse.ArgumentTypeError(f"duration must be > 0 s, got {text!r}")
-    return val
 
 
 def _endpoint(text: str) -> str:
@@ -56,9 +32,9 @@ def _config(text: str) -> str:
 
 
 def _common(p) -> None:
-    p.add_argument("--instance", type=_int("instance", 0), default=0,
+    p.add_argument("--instance", type=integer("instance", 0), default=0,
                    help="connect to the endpoints of instance N (ports 7447/7448 + 10 N)")
-    p.add_argument("--sysid", type=_int("sysid", 1, 255), default=1,
+    p.add_argument("--sysid", type=integer("sysid", 1, 255), default=1,
                    help="MAVLink system id of the vehicle (default 1)")
     p.add_argument("--connect", type=_endpoint, action="append", default=None,
                    metavar="ENDPOINT", help="zenoh endpoint to connect to instead (repeatable)")
@@ -95,13 +71,13 @@ def add_parsers(subparsers) -> None:
     _common(p)
     p.add_argument("--once", action="store_true",
                    help="print one snapshot once every topic has arrived, then exit")
-    p.add_argument("--timeout", type=_seconds, default=30.0,
+    p.add_argument("--timeout", type=number("duration", 0.0, strict=True), default=30.0,
                    help="with --once: seconds to wait before giving up (exit 1; default 30)")
     p.set_defaults(func=cmd_monitor)
 
     p = subparsers.add_parser("record", help="record a vehicle's telemetry to JSON lines")
     p.add_argument("out", metavar="OUT", help="output file (JSON lines)")
     _common(p)
-    p.add_argument("--duration", type=_seconds, default=None,
+    p.add_argument("--duration", type=number("duration", 0.0, strict=True), default=None,
                    help="wall seconds to record (default: until Ctrl-C or SIGTERM)")
     p.set_defaults(func=cmd_record)

@@ -16,7 +16,7 @@ def metrics(f, after: float = 60.0) -> dict:
     err = np.linalg.norm(a["p"] - a["p_r"], axis=1)
     late = t >= after
     att_err = a["eta"] - a["eta_d"]
-    att_err[:, 2] = frames.wrap(att_err[:, 2])
+    att_err[:, 2] = frames.wrap_angles(att_err[:, 2])
     settle = None
     bad = np.where(err > 2.0)[0]
     if len(bad) == 0:

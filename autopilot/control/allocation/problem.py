@@ -16,9 +16,9 @@ from numba import njit
 from airship.physics import dynamics as D
 from airship.physics import vehicle as V
 
-ROWS = (0, 2, 3, 4, 5)
-"""The demand's rows the allocation takes: X, Z, L, M, N."""
-N_ROWS = 5
+ROWS = tuple(D.AXIS_NAMES.index(a) for a in ("X", "Z", "L", "M", "N"))
+"""The demand's rows the allocation takes: X, Z, L, M, N (Y has no effector of its own)."""
+N_ROWS = len(ROWS)
 
 GAINS = np.dtype([
     ("n", np.int64),            # inputs: 7, or 6 with one thrust column
