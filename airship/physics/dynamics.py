@@ -28,6 +28,8 @@ N_ACT = 7
 ACT_NAMES = ("T_p_N", "T_s_N", "mu_rad", "d_eL_rad", "d_eR_rad", "d_rU_rad", "d_rB_rad")
 
 AXIS_NAMES = ("X", "Y", "Z", "L", "M", "N")
+AX_X, AX_Y, AX_Z, AX_L, AX_M, AX_N = range(6)
+"""Indices of the generalised force components (and of nu: u, v, w, p, q, r)."""
 
 
 def mass_matrix(profile: VehicleProfile) -> np.ndarray:

@@ -81,6 +81,12 @@ def rotation_from_euler(phi, theta, psi):
 
 
 @njit(cache=True)
+def entry(m, row, col):
+    """The entry (row, col) of a 3 x 3 matrix given row major as a 9-tuple."""
+    return m[3 * row + col]
+
+
+@njit(cache=True)
 def to_body(r, a):
     """R^T a, with R given row major as a 9-tuple (NED to body)."""
     return (r[0] * a[0] + r[3] * a[1] + r[6] * a[2],

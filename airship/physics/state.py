@@ -72,6 +72,7 @@ S_PN = slice(1, 4)        # m, NED position of the centre of volume
 S_Q = slice(4, 8)         # body to NED, scalar first
 S_VB = slice(8, 11)       # m/s, inertial velocity in body axes
 S_WB = slice(11, 14)      # rad/s, body rates
+S_NU = slice(8, 14)       # nu = [v_b, w_b]
 S_AIRSPEED = 14           # m/s, true airspeed
 S_ALPHA = 15              # rad, angle of attack
 S_BETA = 16               # rad, sideslip

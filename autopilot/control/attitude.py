@@ -154,12 +154,11 @@ def omega_dot(g, s, dt, eta, omega, eta_d, eta_d_dot, eta_d_ddot):
         z1_dot[i] = eta_dot[i] - eta_d_dot[i]
     a = np.empty(3)
     _eta_ddot(g, z1, z1_dot, eta_d_ddot, a)
-    # eq. (39): omega_dot_d = J^-1 (eta_ddot - J_dot omega)
+    # eq. (39): omega_dot_d = J^-1 (eta_ddot - J_dot omega); J_dot's first column is zero
     jd = frames.euler_rate_matrix_dot(phi, theta, eta_dot[0], eta_dot[1])
     q, r = omega[1], omega[2]
-    a[0] -= jd[1] * q + jd[2] * r
-    a[1] -= jd[4] * q + jd[5] * r
-    a[2] -= jd[7] * q + jd[8] * r
+    for i in range(3):
+        a[i] -= frames.entry(jd, i, 1) * q + frames.entry(jd, i, 2) * r
     w0, w1, w2 = frames.body_rates(phi, theta, a)
     w_dot = np.empty(3)
     w_dot[0], w_dot[1], w_dot[2] = w0, w1, w2
@@ -175,9 +174,12 @@ def _adapt(g, s, dt, phi, theta, z1, z1_dot, w_dot):
     z2 = np.empty(3)
     for i in range(3):
         z2[i] = z1_dot[i] + g.k1 * z1[i]
+    # J^T z2, J's first column being (1, 0, 0)
     jtz0 = z2[0]
-    jtz1 = j[1] * z2[0] + j[4] * z2[1] + j[7] * z2[2]
-    jtz2 = j[2] * z2[0] + j[5] * z2[1] + j[8] * z2[2]
+    jtz1 = frames.entry(j, 0, 1) * z2[0] + frames.entry(j, 1, 1) * z2[1] + \
+        frames.entry(j, 2, 1) * z2[2]
+    jtz2 = frames.entry(j, 0, 2) * z2[0] + frames.entry(j, 1, 2) * z2[1] + \
+        frames.entry(j, 2, 2) * z2[2]
     gain = dt * g.gamma_d
     d = s.d_hat
     d0, d1, d2 = d[0], d[1], d[2]

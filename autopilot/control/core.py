@@ -151,10 +151,11 @@ def force_demand(lim, law, free, f_hat, M):
             share[i] = problem.clip(law[i], -a, a) - free[i]
         if lim.compensate:
             share[i] -= f_hat[i]
+    y = D.AX_Y
     s = 0.0
     for j in range(6):
-        s += M[1, j] * share[j]
-    share[1] = -(s - M[1, 1] * share[1]) / M[1, 1]
+        s += M[y, j] * share[j]
+    share[y] = -(s - M[y, y] * share[y]) / M[y, y]
     return _times(M, share)
 
 
@@ -249,12 +250,11 @@ def tick(core, meas, ref, P, M, Minv, log):
                                    g.eta_d_ddot)
     v_d, v_d_dot = velocity.desired_velocity(g.eta_d, g.eta_d_dot, g.v_c, g.a_c)
     v_dot = velocity.accel(c.limits.k3, v_b, v_d, v_d_dot)
-    law = np.array((v_dot[0], v_dot[1], v_dot[2], omega_dot[0], omega_dot[1], omega_dot[2]))
+    law = np.empty(6)                                   # nu_dot_d = [v_dot_d, omega_dot_d]
+    for i in range(3):
+        law[i], law[3 + i] = v_dot[i], omega_dot[i]
     free = model_acceleration(P, Minv, meas[S.S_Q], v_b, w_b, v_w)
-    nu = np.empty(6)
-    nu[:3] = v_b
-    nu[3:] = w_b
-    observers.ndo_correct(c.ndo_l, c.ndo, dt_obs, nu, free)
+    observers.ndo_correct(c.ndo_l, c.ndo, dt_obs, meas[S.S_NU], free)
     demand = force_demand(c.limits, law, free, c.ndo.f_hat, M)
     _log_signals(log, t, eta, g, p_r, c.ndo.f_hat, c.att.d_hat, v_w, demand)
     qbar = 0.5 * P[V.I_RHO] * meas[S.S_AIRSPEED]**2
@@ -378,9 +378,9 @@ class AutopilotCore:
     def _set_allocation(self, p: dict, reset: bool) -> None:
         prof = self.profile
         t_max = max(abs(prof.thrust_min), abs(prof.thrust_max))
-        ranges = [t_max, t_max, prof.tilt_max] + [prof.surf_max] * 4
-        if not prof.diff_thrust:
-            ranges = ranges[1:]
+        span = [t_max, t_max, prof.tilt_max] + [prof.surf_max] * 4  # by actuator, A_*
+        columns = range(D.N_ACT) if prof.diff_thrust else problem.EQUAL_COLUMNS
+        ranges = [span[a] for a in columns]
         w_v = 1.0 / np.array([p["ALLOC_W_X"], p["ALLOC_W_Z"], p["ALLOC_W_L"], p["ALLOC_W_M"],
                               p["ALLOC_W_N"]])
         w_u = 1.0 / np.array(ranges)

@@ -16,9 +16,11 @@ from numba import njit
 from airship.physics import dynamics as D
 from airship.physics import vehicle as V
 
-ROWS = tuple(D.AXIS_NAMES.index(a) for a in ("X", "Z", "L", "M", "N"))
+ROWS = (D.AX_X, D.AX_Z, D.AX_L, D.AX_M, D.AX_N)
 """The demand's rows the allocation takes: X, Z, L, M, N (Y has no effector of its own)."""
 N_ROWS = len(ROWS)
+EQUAL_COLUMNS = (D.A_TP, D.A_MU, D.A_EL, D.A_ER, D.A_RU, D.A_RB)
+"""The actuator of each column when the thrusts are equal: one column for T_p = T_s."""
 
 GAINS = np.dtype([
     ("n", np.int64),            # inputs: 7, or 6 with one thrust column
@@ -90,13 +92,13 @@ def build(act, demand, qbar, dt, P, mu_step, tilt, n):
             for i in range(N_ROWS):
                 B[i, j] = jac[ROWS[i], j]
     else:              # T_p = T_s = T: one column for both
-        lo[0], hi[0] = lo7[0], hi7[0]
-        for i in range(N_ROWS):
-            B[i, 0] = jac[ROWS[i], 0] + jac[ROWS[i], 1]
-        for j in range(1, n):
-            lo[j], hi[j] = lo7[j + 1], hi7[j + 1]
+        for j in range(n):
+            a = EQUAL_COLUMNS[j]
+            lo[j], hi[j] = lo7[a], hi7[a]
             for i in range(N_ROWS):
-                B[i, j] = jac[ROWS[i], j + 1]
+                B[i, j] = jac[ROWS[i], a]
+        for i in range(N_ROWS):
+            B[i, 0] = jac[ROWS[i], D.A_TP] + jac[ROWS[i], D.A_TS]
     for j in range(n):
         u_p[j] = clip(0.0, lo[j], hi[j])
     return B, v, lo, hi, u_p
@@ -110,9 +112,9 @@ def command(x, n):
         for j in range(n):
             cmd[j] = x[j]
     else:
-        cmd[0] = cmd[1] = x[0]
-        for j in range(1, n):
-            cmd[j + 1] = x[j]
+        for j in range(n):
+            cmd[EQUAL_COLUMNS[j]] = x[j]
+        cmd[D.A_TS] = cmd[D.A_TP]
     return cmd
 
 
@@ -121,8 +123,8 @@ def saturated(cmd, P, tilt):
     """An actuator at a position limit (rate limits and the tilt trust region bind on most
     ticks while the commands move, and are not counted)."""
     t_min, t_max, surf_max = P[V.I_THRUST_MIN], P[V.I_THRUST_MAX], P[V.I_SURF_MAX]
-    at_limit = (max(cmd[0], cmd[1]) >= t_max or min(cmd[0], cmd[1]) <= t_min
-                or abs(cmd[D.A_MU]) >= tilt)
+    tp, ts = cmd[D.A_TP], cmd[D.A_TS]
+    at_limit = max(tp, ts) >= t_max or min(tp, ts) <= t_min or abs(cmd[D.A_MU]) >= tilt
     for j in range(D.A_EL, D.N_ACT):
         at_limit = at_limit or abs(cmd[j]) >= surf_max
     return at_limit
