@@ -152,14 +152,14 @@ def main(argv=None) -> int:
 def warm_up(vehicle: Vehicle) -> None:
     """Load the compiled kernels and the controller's imports before the loop starts, so that
     the first tick does not pay for them (about 0.3-0.9 s otherwise)."""
-    from airship.physics.state import State
+    from airship.physics import state as S
     from airship.mission.trajectory import Helix
     from autopilot.control.core import AutopilotCore, Measurement
 
-    x = State(p_n=(0.0, 0.0, -20000.0), euler=(0.0, 0.0, 0.0), v_b=(18.0, 0.0, 0.0),
-              w_b=(0.0, 0.0, 0.0)).pack()
+    x = S.State(p_n=(0.0, 0.0, -20000.0), euler=(0.0, 0.0, 0.0), v_b=(18.0, 0.0, 0.0),
+                w_b=(0.0, 0.0, 0.0)).pack()
     core = AutopilotCore(vehicle.profile, vehicle.params, Helix())
-    core.step(Measurement(t=0.0, p_n=x[:3], q=x[3:7], v_b=x[7:10], w_b=x[10:13],
+    core.step(Measurement(t=0.0, p_n=x[S.PN], q=x[S.QUAT], v_b=x[S.VB], w_b=x[S.WB],
                           airspeed=18.0, alpha=0.0, beta=0.0))
 
 

@@ -25,8 +25,9 @@ from sitl.environment import Environment
 
 
 @njit(cache=True)
-def air_motion(t, x, env, turb, gust_on):
-    """The wind at state ``x`` and time ``t`` and what it does to the hull's air data.
+def air_motion(t, x, r, env, turb, gust_on):
+    """The wind at state ``x`` (attitude matrix ``r``, :func:`airship.physics.frames.rotation`
+    of its quaternion) and time ``t`` and what it does to the hull's air data.
 
     Returns ``(v_w, a_w, x_air_dot)``: the wind (NED, m/s), its acceleration along the flight
     (NED, m/s^2: the gust's gradient times the air distance's rate, plus the turbulence's time
@@ -34,9 +35,9 @@ def air_motion(t, x, env, turb, gust_on):
     eq. 68's x_d; zero before).
     """
     vw, dvdx, dvdt = E.wind(x[S.X_AIR], env, turb, t, gust_on)
-    r = frames.rotation(x[S.QUAT])
     vwb = frames.to_body(r, vw)
-    ur, vr, wr = x[7] - vwb[0], x[8] - vwb[1], x[9] - vwb[2]
+    v_b = x[S.VB]
+    ur, vr, wr = v_b[0] - vwb[0], v_b[1] - vwb[1], v_b[2] - vwb[2]
     va = math.sqrt(ur * ur + vr * vr + wr * wr)
     xa = va if gust_on else 0.0
     aw = (dvdx[0] * xa + dvdt[0], dvdx[1] * xa + dvdt[1], dvdx[2] * xa + dvdt[2])
@@ -61,7 +62,8 @@ def derivatives_into(out, t, x, act, P, Minv, env, turb, gust_on):
     :func:`gust_started`), held over a step like the actuators, so that no RK4 stage straddles
     the start.
     """
-    vw, aw, xa = air_motion(t, x, env, turb, gust_on)
+    r = frames.rotation(x[S.QUAT])
+    vw, aw, xa = air_motion(t, x, r, env, turb, gust_on)
     force, fa, _, alpha = D.body_forces(x, act, vw, aw, P)
     f0, f1, f2, f3, f4, f5 = force
     if env[E.E_UNCERTAIN] > 0.0:
@@ -72,18 +74,21 @@ def derivatives_into(out, t, x, act, P, Minv, env, turb, gust_on):
         f3 += u[3]
         f4 += u[4]
         f5 += u[5]
+    nu_dot = out[S.NU]
     for i in range(6):
-        out[7 + i] = env[E.E_F0 + i] + (Minv[i, 0] * f0 + Minv[i, 1] * f1 + Minv[i, 2] * f2
-                                        + Minv[i, 3] * f3 + Minv[i, 4] * f4 + Minv[i, 5] * f5)
-    r = frames.rotation(x[S.QUAT])
-    pn = frames.to_ned(r, (x[7], x[8], x[9]))
-    out[0], out[1], out[2] = pn[0], pn[1], pn[2]
-    q0, q1, q2, q3 = x[3], x[4], x[5], x[6]
-    p, q, rr = x[10], x[11], x[12]
-    out[3] = 0.5 * (-q1 * p - q2 * q - q3 * rr)
-    out[4] = 0.5 * (q0 * p + q2 * rr - q3 * q)
-    out[5] = 0.5 * (q0 * q - q1 * rr + q3 * p)
-    out[6] = 0.5 * (q0 * rr + q1 * q - q2 * p)
+        nu_dot[i] = env[E.E_F0 + i] + (Minv[i, 0] * f0 + Minv[i, 1] * f1 + Minv[i, 2] * f2
+                                       + Minv[i, 3] * f3 + Minv[i, 4] * f4 + Minv[i, 5] * f5)
+    pn = frames.to_ned(r, x[S.VB])
+    p_dot = out[S.PN]
+    p_dot[0], p_dot[1], p_dot[2] = pn[0], pn[1], pn[2]
+    quat, w_b = x[S.QUAT], x[S.WB]
+    q0, q1, q2, q3 = quat[0], quat[1], quat[2], quat[3]
+    p, q, rr = w_b[0], w_b[1], w_b[2]
+    q_dot = out[S.QUAT]
+    q_dot[0] = 0.5 * (-q1 * p - q2 * q - q3 * rr)
+    q_dot[1] = 0.5 * (q0 * p + q2 * rr - q3 * q)
+    q_dot[2] = 0.5 * (q0 * q - q1 * rr + q3 * p)
+    q_dot[3] = 0.5 * (q0 * rr + q1 * q - q2 * p)
     out[S.X_AIR] = xa
 
 
@@ -227,9 +232,9 @@ def air_data_at(x, t, P, env, turb):
     ``v_w`` is the true wind, NED, as a 3-tuple; the gust runs as in :func:`gust_started`.
     """
     vw = wind_at(x, t, env, turb)
-    r = frames.rotation(x[3:7])
-    vwb = frames.to_body(r, vw)
-    va, _, alpha, beta = D.air_data(x[7] - vwb[0], x[8] - vwb[1], x[9] - vwb[2], P)
+    vwb = frames.to_body(frames.rotation(x[S.QUAT]), vw)
+    v_b = x[S.VB]
+    va, _, alpha, beta = D.air_data(v_b[0] - vwb[0], v_b[1] - vwb[1], v_b[2] - vwb[2], P)
     return va, alpha, beta, vw
 
 

@@ -30,7 +30,8 @@ def uncertainty_force(plant) -> np.ndarray:
     if plant.E[E.E_UNCERTAIN] <= 0.0:
         return np.zeros(6)
     x, t = plant.x, plant.t
-    vw, aw, _ = air_motion(t, x, plant.E, plant.turb, gust_started(t, plant.E))
+    r = frames.rotation(x[S.QUAT])
+    vw, aw, _ = air_motion(t, x, r, plant.E, plant.turb, gust_started(t, plant.E))
     _, fa, _, alpha = D.body_forces(x, plant.act, vw, aw, plant.P)
     return np.array(aero_uncertainty(fa, alpha))
 

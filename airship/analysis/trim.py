@@ -25,8 +25,10 @@ from scipy.optimize import minimize
 
 from airship.physics import dynamics as D
 from airship.physics import frames
+from airship.physics import state as S
 from airship.physics import vehicle as V
 from airship.physics.constants import DEG
+from airship.physics.state import State
 from airship.physics.vehicle import VehicleProfile
 
 THRUST_UNIT = 1e4
@@ -153,17 +155,14 @@ def flight_state(req: TrimRequest, roll: float, pitch: float,
                  alpha: float, beta: float) -> np.ndarray:
     """Plant state (14,) of the steady flight: heading north, rates of the steady turn."""
     va = req.airspeed
-    x = np.zeros(14)
-    x[3:7] = frames.quat_from_euler(roll, pitch, 0.0)
-    x[7] = va * math.cos(alpha) * math.cos(beta)
-    x[8] = va * math.sin(beta)
-    x[9] = va * math.sin(alpha) * math.cos(beta)
     psi_dot = req.turn_rate
-    # omega = J^-1 [0, 0, psi_dot] (eq. 4)
-    x[10] = -math.sin(pitch) * psi_dot
-    x[11] = math.sin(roll) * math.cos(pitch) * psi_dot
-    x[12] = math.cos(roll) * math.cos(pitch) * psi_dot
-    return x
+    return State(
+        p_n=(0.0, 0.0, 0.0), euler=(roll, pitch, 0.0),
+        v_b=(va * math.cos(alpha) * math.cos(beta), va * math.sin(beta),
+             va * math.sin(alpha) * math.cos(beta)),
+        # omega = J^-1 [0, 0, psi_dot] (eq. 4)
+        w_b=(-math.sin(pitch) * psi_dot, math.sin(roll) * math.cos(pitch) * psi_dot,
+             math.cos(roll) * math.cos(pitch) * psi_dot)).pack()
 
 
 class _Problem:
@@ -200,8 +199,8 @@ class _Problem:
         x = flight_state(self.req, roll, pitch, alpha, beta)
         force, _, _, _ = D.body_forces(x, act, np.zeros(3), np.zeros(3), self.P)
         bal = (force + self.dist) / self.scale
-        r = frames.rotation_matrix(x[3:7])
-        climb = (-(r @ x[7:10])[2] - self.req.climb) / max(1.0, self.req.airspeed) * 100.0
+        r = frames.rotation_matrix(x[S.QUAT])
+        climb = (-(r @ x[S.VB])[2] - self.req.climb) / max(1.0, self.req.airspeed) * 100.0
         return np.append(bal, climb)
 
     def effort(self, z) -> float:

@@ -20,6 +20,7 @@ import numpy as np
 from numba import njit
 
 from airship.physics import frames
+from airship.physics import state as S
 from airship.physics import vehicle as V
 from airship.physics.vehicle import VehicleProfile
 
@@ -213,9 +214,10 @@ def body_forces(x, act, vw_n, aw_n, P):
     (6-tuples; the plant scales the latter in Scenario II), the airspeed (m/s) and the angle
     of attack (rad).
     """
-    r = frames.rotation(x[3:7])
-    u, v, w = x[7], x[8], x[9]
-    p, q, rr = x[10], x[11], x[12]
+    r = frames.rotation(x[S.QUAT])
+    v_b, w_b = x[S.VB], x[S.WB]
+    u, v, w = v_b[0], v_b[1], v_b[2]
+    p, q, rr = w_b[0], w_b[1], w_b[2]
     vwb = frames.to_body(r, vw_n)
     awb = frames.to_body(r, aw_n)
     ur, vr, wr = u - vwb[0], v - vwb[1], w - vwb[2]
