@@ -209,9 +209,7 @@ class Autopilot:
         """A new simulation (a restarted SITL): a new flight, which starts disarmed."""
         self.schedule.reset()
         self.last_tu = None
-        said = self.vehicle.new_simulation(m.t)
-        if self.gcs is not None:
-            self.gcs.say(said)
+        self._say(self.vehicle.new_simulation(m.t))
 
     def _link_alive(self, now_wall: float) -> None:
         v = self.vehicle

@@ -15,6 +15,7 @@ them).
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 
@@ -23,6 +24,15 @@ from airship.physics import frames
 from airship.io import zenoh_link as Z
 from airship import topics
 
+LOG_TOPICS = ("reference", "observer", "wind_estimate")
+"""Topics whose every field is the tick log's signal of that name."""
+
+
+def _log_fields(names, m, log):
+    """The signals ``names`` of the tick ``log`` by name (None before the first tick)."""
+    if log is None:
+        return None
+    return {name: Z.vec(getattr(log, name)) for name in names}
 
 
 class Telemetry(Z.RatePublisher):
@@ -54,9 +64,11 @@ class Telemetry(Z.RatePublisher):
         super().__init__(sysid, session, rates, instance=instance)
         self._status_prev = None
         self._status_on = self.rates["status"] > 0.0
-        self._build = {"state": self._state, "reference": self._reference,
-                       "tracking_error": self._tracking_error, "observer": self._observer,
-                       "wind_estimate": self._wind, "actuators": self._actuators}
+        self._build = {"state": self._state, "tracking_error": self._tracking_error,
+                       "actuators": self._actuators}
+        for name in LOG_TOPICS:
+            fields = tuple(f.name for f in self.TOPICS[name].fields)
+            self._build[name] = functools.partial(_log_fields, fields)
 
     def publish(self, t: float, m, log, status: dict | None, timing: dict | None) -> None:
         """Publish what is due at simulated time ``t`` (call on every control tick).
@@ -116,12 +128,6 @@ class Telemetry(Z.RatePublisher):
                 "beta": float(m.beta)}
 
     @staticmethod
-    def _reference(m, log):
-        if log is None:
-            return None
-        return {"p_r": Z.vec(log.p_r), "eta_d": Z.vec(log.eta_d)}
-
-    @staticmethod
     def _tracking_error(m, log):
         if log is None or m is None:
             return None
@@ -129,18 +135,6 @@ class Telemetry(Z.RatePublisher):
         de = Z.vec(frames.wrap_angles(log.eta - log.eta_d))
         return {"e_p": e, "e_p_norm": math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]),
                 "e_eta": de}
-
-    @staticmethod
-    def _observer(m, log):
-        if log is None:
-            return None
-        return {"f_hat": Z.vec(log.f_hat), "d_hat": Z.vec(log.d_hat)}
-
-    @staticmethod
-    def _wind(m, log):
-        if log is None:
-            return None
-        return {"v_w_hat": Z.vec(log.v_w_hat)}
 
     @staticmethod
     def _actuators(m, log):

@@ -51,52 +51,35 @@ def _run(fn):
     return wrapped
 
 
+def _tool(sub, name: str, help: str, run, *positionals: str) -> None:
+    """One subcommand: its positional arguments, the link's options, and what it runs."""
+    q = sub.add_parser(name, help=help)
+    for arg in positionals:
+        q.add_argument(arg)
+    _link_args(q)
+    q.set_defaults(func=_run(run))
+
+
 def add_parsers(sub, mission_sub=None) -> None:
     """Register the tools on the top-level subparsers (and ``mission``'s, when given)."""
     p = sub.add_parser("param", help="list, get, set, load or save the autopilot's parameters")
     psub = p.add_subparsers(dest="param_command", required=True, metavar="SUBCOMMAND")
-    q = psub.add_parser("list", help="every parameter as NAME VALUE")
-    _link_args(q)
-    q.set_defaults(func=_run(cmd_param_list))
-    q = psub.add_parser("get", help="one parameter's value")
-    q.add_argument("name")
-    _link_args(q)
-    q.set_defaults(func=_run(cmd_param_get))
-    q = psub.add_parser("set", help="set one parameter (PARAM_SET; the value in force is echoed)")
-    q.add_argument("name")
-    q.add_argument("value")
-    _link_args(q)
-    q.set_defaults(func=_run(cmd_param_set))
-    q = psub.add_parser("load", help="set every parameter of a NAME VALUE file (.parm)")
-    q.add_argument("file")
-    _link_args(q)
-    q.set_defaults(func=_run(cmd_param_load))
-    q = psub.add_parser("save", help="write every parameter to a NAME VALUE file")
-    q.add_argument("file")
-    _link_args(q)
-    q.set_defaults(func=_run(cmd_param_save))
-
+    _tool(psub, "list", "every parameter as NAME VALUE", cmd_param_list)
+    _tool(psub, "get", "one parameter's value", cmd_param_get, "name")
+    _tool(psub, "set", "set one parameter (PARAM_SET; the value in force is echoed)",
+          cmd_param_set, "name", "value")
+    _tool(psub, "load", "set every parameter of a NAME VALUE file (.parm)", cmd_param_load,
+          "file")
+    _tool(psub, "save", "write every parameter to a NAME VALUE file", cmd_param_save, "file")
     for name, on in (("arm", True), ("disarm", False)):
-        q = sub.add_parser(name, help=f"{name} the vehicle (COMMAND_LONG ARM_DISARM)")
-        _link_args(q)
-        q.set_defaults(func=_run(lambda a, on=on: cmd_arm(a, on)))
-    q = sub.add_parser("mode", help="switch flight mode (MANUAL, HOLD, AUTO)")
-    q.add_argument("name")
-    _link_args(q)
-    q.set_defaults(func=_run(cmd_mode))
-
+        _tool(sub, name, f"{name} the vehicle (COMMAND_LONG ARM_DISARM)",
+              lambda a, on=on: cmd_arm(a, on))
+    _tool(sub, "mode", "switch flight mode (MANUAL, HOLD, AUTO)", cmd_mode, "name")
     if mission_sub is not None:
-        q = mission_sub.add_parser("upload", help="upload a QGC WPL 110 file")
-        q.add_argument("file")
-        _link_args(q)
-        q.set_defaults(func=_run(cmd_mission_upload))
-        q = mission_sub.add_parser("download", help="download the mission to a WPL file")
-        q.add_argument("file")
-        _link_args(q)
-        q.set_defaults(func=_run(cmd_mission_download))
-        q = mission_sub.add_parser("clear", help="clear the mission")
-        _link_args(q)
-        q.set_defaults(func=_run(cmd_mission_clear))
+        _tool(mission_sub, "upload", "upload a QGC WPL 110 file", cmd_mission_upload, "file")
+        _tool(mission_sub, "download", "download the mission to a WPL file",
+              cmd_mission_download, "file")
+        _tool(mission_sub, "clear", "clear the mission", cmd_mission_clear)
 
 
 def _format(value: float) -> str:
