@@ -63,7 +63,9 @@ def _rk4_loop(n, t, x, act, dt, P, Minv, env, turb):
     return x
 
 
-def _median_us(fn, n_inner: int, repeats: int = 15) -> float:
+def median_us(fn, n_inner: int, repeats: int = 15) -> float:
+    """Median over ``repeats`` of the cost of one of the ``n_inner`` iterations that
+    ``fn(n_inner)`` runs, us."""
     samples = []
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -112,10 +114,10 @@ def plant_bench() -> dict:
             rk4_step(t, x, act, 0.01, *args)
 
     out = {
-        "rhs_us": _median_us(rhs_py, 2000),
-        "rk4_step_us": _median_us(rk4_py, 2000),
-        "rhs_compiled_us": _median_us(lambda n: _rhs_loop(n, t, x, act, *args), 20000),
-        "rk4_step_compiled_us": _median_us(
+        "rhs_us": median_us(rhs_py, 2000),
+        "rk4_step_us": median_us(rk4_py, 2000),
+        "rhs_compiled_us": median_us(lambda n: _rhs_loop(n, t, x, act, *args), 20000),
+        "rk4_step_compiled_us": median_us(
             lambda n: _rk4_loop(n, t, x, act, 0.01, *args), 20000),
     }
     cmds = np.tile(cmd, (60000, 1))

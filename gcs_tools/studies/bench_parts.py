@@ -28,6 +28,7 @@ from autopilot.control.allocation import ActiveSetAllocator, solve_sls, solve_wl
 from autopilot.control.core import AutopilotCore
 from autopilot.control.reference import MissionReference
 from gcs_tools.sim import measure
+from gcs_tools.studies.bench import median_us
 from params import table
 from sitl.plant import Plant
 from sitl.scenarios import get_scenario
@@ -35,13 +36,10 @@ from sitl.scenarios import get_scenario
 
 def _per_call_us(calls, repeats: int = 5) -> float:
     """Median over ``repeats`` of the mean cost of the zero-argument ``calls``, us."""
-    runs = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
+    def run(_n):
         for c in calls:
             c()
-        runs.append((time.perf_counter() - t0) / len(calls))
-    return statistics.median(runs) * 1e6
+    return median_us(run, len(calls), repeats)
 
 
 def _flight_problems(ticks: int = 3000):
