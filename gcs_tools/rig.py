@@ -17,6 +17,7 @@ import sys
 import time
 from pathlib import Path
 
+from autopilot.flight.vehicle import AUTO
 from gcs_tools.ground.client import GroundClient
 
 
@@ -159,7 +160,7 @@ class SitlRig:
         self.stop()
 
 
-def mode_then_arm(ground: GroundClient, mode: int = 5) -> None:
+def mode_then_arm(ground: GroundClient, mode: int = AUTO) -> None:
     """Switch to ``mode`` (AUTO by default), then arm; RuntimeError with the vehicle's words
     when either is refused (arming is not tried after a refused mode)."""
     from airship.io import mavlink as mav

@@ -171,7 +171,6 @@ RIG = {"controller": "do-bsmc2", "scenario": "I", "disturbance_scale": 0.0127,
 SITL_KEYS = ("speedup", "steps", "wall_s", "wait_armed_s", "resends", "stale", "late_p99_ms")
 AUTOPILOT_KEYS = ("ticks", "holds", "repeats", "overruns", "cycle_us_p50", "cycle_us_p99",
                   "cycle_us_max", "jitter_us_p50", "jitter_us_p99", "jitter_us_max")
-MODE_AUTO = 5
 
 
 def _tail(text: str, n: int = 6) -> list[str]:
@@ -229,7 +228,7 @@ def rig_flight(workdir, seconds: float, telemetry: bool, autopilot_args=(), sitl
             if why:
                 raise RuntimeError(f"PARAM_SET {name}={value}: {why} (in force: {got})")
         if params or subscribers or arm_from_ground:
-            mode_then_arm(ground, MODE_AUTO)
+            mode_then_arm(ground)
         t_armed = time.perf_counter()
         code = rig.wait_sitl(timeout)
         out["flight_wall_s"] = time.perf_counter() - t_armed

@@ -25,6 +25,7 @@ from airship.io import mavlink as mav
 from airship.mission import geodesy as geo
 from airship.mission import wpl as missionfile
 from airship.physics import vehicle as V
+from autopilot.flight.vehicle import AUTO
 from params import table
 
 d = mav.dialect
@@ -105,7 +106,7 @@ def run_fly(scenario: str, controller: str, vehicle: str = "paper-dt", duration:
         if result != d.MAV_MISSION_ACCEPTED:
             raise RuntimeError(f"mission upload refused ({result}): {g.texts[-3:]}")
         say(f"fly: helix uploaded, {len(items)} items ({form}); {mission_path}")
-        ack = g.set_mode(5)
+        ack = g.set_mode(AUTO)
         if ack.result != d.MAV_RESULT_ACCEPTED:
             raise RuntimeError(f"AUTO refused: {g.texts[-2:]}")
         _wait_recording(record_path, recorder)  # the recorder hears the mode change first
