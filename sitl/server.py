@@ -2,9 +2,11 @@
 
 **Lockstep** (default). Per step: send the sensor datagram for time t to the autopilot, wait
 for the HIL_ACTUATOR_CONTROLS that answers t (same time_usec), apply it and integrate to
-t + dt. A missing answer is asked for again by resending the datagram; stale or malformed
-packets are counted and dropped. Any speed-up flies the same trajectory, because the
-autopilot's answer for t is the only input to the step.
+t + dt. The next datagram goes out as soon as the plant has integrated, before the truth is
+published, so that the two processes work at once rather than in turn. A missing answer is
+asked for again by resending the datagram; stale or malformed packets are counted and dropped.
+Any speed-up flies the same trajectory, because the autopilot's answer for t is the only input
+to the step.
 
 ``speedup`` caps the pace of a lockstep flight (ArduPilot's ``--speedup``).
 
@@ -27,7 +29,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from airship.io import hil_wire
 from airship.io import mavlink as mav
+from airship.physics import state as S
 from airship.physics.vehicle import VehicleProfile
 from sitl.plant import Plant
 from sitl.scenarios import Scenario
@@ -87,6 +91,8 @@ class Server:
         self.profile = profile
         self.plant = Plant(profile, scenario.env, scenario.x0)
         self.codec = mav.Codec(src_system=1, src_component=mav.dialect.MAV_COMP_ID_USER1)
+        self.link = hil_wire.SensorLink(self.codec, profile)
+        self._sample, self._wind = np.empty(S.N_SENSORS), np.empty(3)
         self.stats = ServerStats()
         self.peer = ("127.0.0.1", autopilot_port)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -100,10 +106,12 @@ class Server:
 
     def _datagram(self) -> tuple[int, bytes]:
         tu = mav.usec(self.plant.t)
-        return tu, self.codec.encode_datagram(mav.encode_sensors(tu, *self.plant.sensors()))
+        self.plant.sense(self._sample, self._wind)
+        return tu, self.link.datagram(self._sample, tu)
 
-    def _answers(self, timeout: float):
-        """Decoded HIL_ACTUATOR_CONTROLS arriving within ``timeout`` s (maybe none).
+    def _answer(self, timeout: float, tu: int):
+        """``(act, period s, armed)`` of the HIL_ACTUATOR_CONTROLS answering ``tu`` that arrives
+        within ``timeout`` s, or None; answers to other times are counted as stale.
 
         The first SPIN_S of the wait polls without sleeping: the answer usually comes within
         a control cycle, and a process woken from sleep takes longer to answer than the cycle
@@ -115,11 +123,12 @@ class Server:
             try:
                 data, _ = self.sock.recvfrom(65536)
             except (socket.timeout, BlockingIOError):
-                return []
+                return None
             except OSError:  # ICMP port unreachable: the autopilot is not there (yet)
-                return []
-        return [m for m in self.codec.decode(data)
-                if m.get_msgId() == mav.MSG_ID_HIL_ACTUATOR_CONTROLS]
+                return None
+        act, period, armed, stale = self.link.answers(data, tu)
+        self.stats.stale += stale
+        return None if act is None else (act, period, armed)
 
     def wait_armed(self, give_up_after: float) -> np.ndarray | None:
         """Hold the initial state, sending its sensors, until an answer says armed (None:
@@ -131,13 +140,14 @@ class Server:
             self.sock.sendto(datagram, self.peer)
             end = time.monotonic() + HOLD_RESEND
             while time.monotonic() < end:
-                for msg in self._answers(max(1e-3, end - time.monotonic())):
+                stale = self.stats.stale
+                got = self._answer(max(1e-3, end - time.monotonic()), tu)
+                if got is not None or self.stats.stale > stale:
                     heard = time.monotonic()
-                    msg_tu, act = mav.decode_actuators(msg, self.profile)
-                    if msg_tu == tu and _armed(msg):
-                        self.stats.wait_s = time.monotonic() - t0
-                        self.period = mav.actuator_period(msg)
-                        return act
+                if got is not None and got[2]:
+                    self.stats.wait_s = time.monotonic() - t0
+                    self.period = got[1]
+                    return got[0]
             if time.monotonic() - heard > give_up_after:
                 raise LinkLost(f"no answer from the autopilot for {give_up_after:g} s")
         return None  # stopped before the vehicle armed
@@ -159,6 +169,7 @@ class Server:
         act = self.wait_armed(give_up_after) if wait_armed else None
         held_from_arming = act is not None  # the arming answer is the command for t = 0
         hold = 0
+        sent = None  # (time_usec, datagram) of the exchange under way
         t0 = time.perf_counter()
         for k in range(n + 1):
             if k % record_every == 0:
@@ -166,17 +177,25 @@ class Server:
                 states.append(plant.x.copy())
             if k == n or self.stop:
                 break
-            if speedup is not None:
+            if speedup is not None and sent is None:
                 _sleep_until(t0 + k * plant.dt / speedup)
             if hold == 0:
                 if held_from_arming:
                     held_from_arming = False
                 else:
-                    act = self._exchange(resend_after, give_up_after)
+                    act = self._await(sent or self._send_sensors(), resend_after,
+                                      give_up_after)
+                    sent = None
                 hold = self._hold_steps()
             hold -= 1
             plant.step(act)
             stats.steps += 1
+            if hold == 0 and k + 1 < n and not self.stop:
+                # The next sensors go out before the truth is published: the autopilot
+                # computes its tick while this process publishes, on the other core.
+                if speedup is not None:
+                    _sleep_until(t0 + (k + 1) * plant.dt / speedup)
+                sent = self._send_sensors()
             if self.truth is not None:
                 self.truth.publish(plant.t, plant)
         stats.wall_s = time.perf_counter() - t0
@@ -190,25 +209,30 @@ class Server:
         k = int(round(steps))
         return k if k >= 1 and abs(steps - k) < 1e-6 else 1
 
-    def _exchange(self, resend_after, give_up_after) -> np.ndarray:
-        """Send the sensors for the present time; wait for the actuator packet answering it."""
-        tu, datagram = self._datagram()
+    def _send_sensors(self) -> tuple[int, bytes]:
+        """Send the sensors for the present time: the exchange's (time_usec, datagram)."""
+        sent = self._datagram()
+        self.sock.sendto(sent[1], self.peer)
+        return sent
+
+    def _await(self, sent: tuple[int, bytes], resend_after, give_up_after) -> np.ndarray:
+        """The actuator command answering the sensors ``sent``, resending them while none
+        comes."""
+        tu, datagram = sent
         deadline = time.monotonic() + give_up_after
-        self.sock.sendto(datagram, self.peer)
         while True:
-            msgs = self._answers(resend_after)
-            if not msgs:
+            stale = self.stats.stale
+            got = self._answer(resend_after, tu)
+            if got is None and self.stats.stale > stale:
+                continue  # an answer to an earlier time: wait on for this one
+            if got is None:
                 if time.monotonic() > deadline or self.stop:
                     raise LinkLost(f"no answer from the autopilot for {give_up_after:g} s")
                 self.stats.resends += 1
                 self.sock.sendto(datagram, self.peer)
                 continue
-            for msg in msgs:
-                msg_tu, act = mav.decode_actuators(msg, self.profile)
-                if msg_tu == tu:
-                    self.period = mav.actuator_period(msg)
-                    return act
-                self.stats.stale += 1
+            act, self.period, _ = got
+            return act
 
     def realtime(self, duration: float, speedup: float = 1.0, give_up_after: float = 30.0,
                  record_every: int = 10, wait_armed: bool = True):

@@ -37,7 +37,7 @@ from numba import njit
 from pymavlink.dialects.v20 import ardupilotmega as dialect
 
 from airship.physics import frames
-from airship.mission.geodesy import HOME_ORIGIN, Home, clip_int, global_from_local
+from airship.mission.geodesy import HOME_ORIGIN, Home, global_from_ned
 from airship.physics import state as S
 from airship.physics.constants import DEG
 from airship.physics.state import Measurement
@@ -261,13 +261,21 @@ class Codec:
 
     def _count_seq(self, m) -> None:
         h = m.get_header()
-        key = (h.srcSystem, h.srcComponent)
-        last = self._last_seq.get(key)
-        if last is not None:
-            gap = (h.seq - last - 1) & 0xFF
+        self.count_sequence(h.srcSystem, h.srcComponent, h.seq)
+
+    def count_sequence(self, src_system: int, src_component: int, seq: int,
+                       last: int | None = None, lost_between: int = 0) -> None:
+        """Take note of a packet's sequence number (the ``lost`` counter), or of a run of
+        packets from one source, ``seq`` to ``last`` with ``lost_between`` missing inside; for
+        decoders that frame packets themselves (:mod:`airship.io.hil_wire`)."""
+        key = (src_system, src_component)
+        prev = self._last_seq.get(key)
+        if prev is not None:
+            gap = (seq - prev - 1) & 0xFF
             if gap < 128:  # larger: a duplicate, a reordering or a restarted peer
                 self.lost += gap
-        self._last_seq[key] = h.seq
+        self.lost += lost_between
+        self._last_seq[key] = seq if last is None else last
 
 
 def _next_marker(buf: bytes, i: int, n: int) -> int:
@@ -340,6 +348,20 @@ def _measurement(time_usec: int, v) -> Measurement:
     return Measurement.of(np.array([time_usec / 1e6, *v[0:14], v[14] * DEG, v[15] * DEG]))
 
 
+@njit(cache=True)
+def state_fields(north, east, down, q, vx_b, vy_b, vz_b, airspeed, lat0, lon0, alt0):
+    """HIL_STATE_QUATERNION's integer fields of a sensor sample (float64 values): (lat, lon,
+    alt, vx, vy, vz, airspeed) in degE7, mm and cm/s, each clipped to its type (the clip
+    before the rounding gives what rounding then clipping would, the bounds being whole)."""
+    lat, lon, alt = global_from_ned(north, east, down, lat0, lon0, alt0)
+    v = frames.to_ned(frames.rotation(q), (vx_b, vy_b, vz_b))
+    vx = round(min(float(_INT16_MAX), max(-_INT16_MAX - 1.0, v[0] * 100.0)))
+    vy = round(min(float(_INT16_MAX), max(-_INT16_MAX - 1.0, v[1] * 100.0)))
+    vz = round(min(float(_INT16_MAX), max(-_INT16_MAX - 1.0, v[2] * 100.0)))
+    tas = round(min(float(_UINT16_MAX), max(0.0, airspeed * 100.0)))
+    return lat, lon, alt, vx, vy, vz, tas
+
+
 def encode_sensors(time_usec: int, p_n, q, v_b, w_b, airspeed: float, alpha: float,
                    beta: float, home: Home = HOME_ORIGIN) -> list:
     """The sensor messages of one step: ODOMETRY, AOA_SSA, AIRSPEED, HIL_STATE_QUATERNION.
@@ -367,10 +389,9 @@ def encode_sensors(time_usec: int, p_n, q, v_b, w_b, airspeed: float, alpha: flo
     aoa_ssa = dialect.MAVLink_aoa_ssa_message(tu, v[14], v[15])
     air = dialect.MAVLink_airspeed_message(0, v[13], _INT16_MAX, math.nan,
                                            dialect.AIRSPEED_SENSOR_USING)
-    lat, lon, alt = global_from_local(v[0:3], home)
-    v_n = frames.rotation_matrix(v[3:7]) @ np.array(v[7:10])
-    vx, vy, vz = (clip_int(round(c * 100.0), -_INT16_MAX - 1, _INT16_MAX) for c in v_n)
-    tas = clip_int(round(v[13] * 100.0), 0, _UINT16_MAX)
+    lat, lon, alt, vx, vy, vz, tas = state_fields(v[0], v[1], v[2], np.array(v[3:7]), v[7],
+                                                  v[8], v[9], v[13], home.lat_deg,
+                                                  home.lon_deg, home.alt_m)
     state = dialect.MAVLink_hil_state_quaternion_message(
         tu, v[3:7], v[10], v[11], v[12], lat, lon, alt, vx, vy, vz, tas, tas, 0, 0, 0,
     )

@@ -10,6 +10,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from airship.physics.constants import DEG, EARTH_RADIUS_M
 
@@ -39,6 +40,21 @@ def clip_int(x, lo: int, hi: int) -> int:
     return int(min(hi, max(lo, x)))
 
 
+@njit(cache=True)
+def global_from_ned(north, east, down, lat0_deg, lon0_deg, alt0_m):
+    """Compiled core of :func:`global_from_local`: (lat degE7, lon degE7, alt mm) as ints.
+
+    The altitude is clipped to int32 before rounding, which gives what rounding then clipping
+    gives (the bounds are whole numbers) without an overflow inside compiled code.
+    """
+    lat = lat0_deg + north / EARTH_RADIUS_M / DEG
+    lon = lon0_deg + east / (EARTH_RADIUS_M * math.cos(lat0_deg * DEG)) / DEG
+    lat = min(90.0, max(-90.0, lat))
+    lon = (lon + 180.0) % 360.0 - 180.0
+    alt = min(float(INT32_MAX), max(float(INT32_MIN), (alt0_m - down) * 1e3))
+    return round(lat * 1e7), round(lon * 1e7), round(alt)
+
+
 def global_from_local(p_n, home: Home = HOME_ORIGIN) -> tuple[int, int, int]:
     """NED position (m) -> (lat degE7, lon degE7, alt mm), flat earth about ``home``.
 
@@ -46,12 +62,8 @@ def global_from_local(p_n, home: Home = HOME_ORIGIN) -> tuple[int, int, int]:
     semi-major axis. One degE7 of latitude is 1.1 cm: the round trip is within 0.6 cm.
     """
     north, east, down = (float(a) for a in p_n)
-    lat = home.lat_deg + north / EARTH_RADIUS_M / DEG
-    lon = home.lon_deg + east / (EARTH_RADIUS_M * math.cos(home.lat_deg * DEG)) / DEG
-    lat = min(90.0, max(-90.0, lat))
-    lon = (lon + 180.0) % 360.0 - 180.0
-    return (int(round(lat * 1e7)), int(round(lon * 1e7)),
-            clip_int(round((home.alt_m - down) * 1e3), INT32_MIN, INT32_MAX))
+    lat, lon, alt = global_from_ned(north, east, down, home.lat_deg, home.lon_deg, home.alt_m)
+    return int(lat), int(lon), int(alt)
 
 
 def local_from_global(lat_e7: int, lon_e7: int, alt_mm: int, home: Home = HOME_ORIGIN

@@ -34,6 +34,7 @@ from collections import deque
 
 import numpy as np
 
+from airship.io import hil_wire
 from airship.io import mavlink as mav
 from autopilot.control.core import Measurement
 from autopilot.flight.scheduler import ControlSchedule
@@ -93,6 +94,7 @@ class Autopilot:
         self.realtime = realtime
         self.speedup = speedup
         self.codec = mav.Codec(src_system=1, src_component=1)
+        self.wire = hil_wire.ActuatorLink(self.codec, vehicle.profile)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", hil_port))
         self.sock.setblocking(False)
@@ -138,9 +140,14 @@ class Autopilot:
             v.observe(m)
             cmd = v.cmd
             self.stats.holds += 1
-        if self.telemetry is not None:  # topics without a controller tick (disarmed) wait
-            self.telemetry.publish(m.t, m, v.log, self.status(), self.stats_for_telemetry())
         return cmd
+
+    def _publish(self, m: Measurement) -> None:
+        """Telemetry of the step at ``m``, after its answer has gone out (the SITL integrates
+        meanwhile, on the other core)."""
+        if self.telemetry is not None:  # topics without a controller tick (disarmed) wait
+            self.telemetry.publish(m.t, m, self.vehicle.log, self.status(),
+                                   self.stats_for_telemetry())
 
     def status(self) -> dict:
         v = self.vehicle
@@ -155,9 +162,8 @@ class Autopilot:
 
     def _reply(self, tu: int, cmd) -> None:
         period_us = int(round(1e6 / self.vehicle.params["SCHED_CTRL_HZ"]))
-        self.last_reply = self.codec.encode(mav.encode_actuators(
-            tu, np.asarray(cmd), self.vehicle.profile, lockstep=not self.realtime,
-            armed=self.vehicle.armed, period_us=period_us))
+        self.last_reply = self.wire.answer(tu, cmd, not self.realtime, self.vehicle.armed,
+                                           period_us)
         self.last_tu, self.last_armed = tu, self.vehicle.armed
         try:
             self.sock.sendto(self.last_reply, self.peer)
@@ -173,7 +179,7 @@ class Autopilot:
                 return
             except OSError:
                 return
-            m = mav.decode_sensors(self.codec.decode(data))
+            m = self.wire.measurement(data)
             if m is None:
                 continue
             self._link_alive(now_wall)
@@ -191,6 +197,7 @@ class Autopilot:
             if self.last_tu is not None and tu < self.last_tu:
                 self._time_went_back(m)
             self._reply(tu, self._control(m))
+            self._publish(m)
             if self.gcs is not None:
                 self.gcs.poll(m.t)
 
@@ -251,9 +258,7 @@ class Autopilot:
                 if self.last_tu is not None and _spin_ready(self.sock, SPIN_S):
                     # The next sensor datagram usually follows within the SITL's step: poll
                     # for it rather than sleep (waking from sleep costs more than the step).
-                    self._receive(time.monotonic())
-                    if self.gcs is not None:
-                        self.gcs.poll()
+                    self._receive(time.monotonic())  # the ground link is polled there too
                     continue
             try:
                 ready, _, _ = select.select(waits, [], [], timeout)
@@ -289,3 +294,4 @@ class Autopilot:
         self.fresh = False
         m = self.latest
         self._reply(mav.usec(m.t), self._control(m))
+        self._publish(m)
