@@ -46,6 +46,7 @@ GCS_PORT = 14550
 GCS_LISTEN_PORT = 14555  # where the link also listens: tools can speak to it with udpout
 HEARTBEAT_PERIOD = 1.0  # s, wall clock
 PEER_TIMEOUT = 10.0  # s: a station not heard from this long gets no more streams
+HOUSEKEEPING_S = 0.01  # s of wall time between checks of streams and timeouts when nothing arrives
 FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 0  # 0.1.0, FIRMWARE_VERSION_TYPE_DEV
 
 d = mav.dialect
@@ -128,6 +129,7 @@ class GcsLink:
         self.ignored = 0   # messages dropped for values nothing here can use
         self.heard: dict[tuple, float] = {}
         self.load = 0.0  # control cycle time / period, for SYS_STATUS
+        self._wake = 0.0  # wall time of the next housekeeping (streams, timeouts)
         self.time_boot_ms = 0
         self.notes: tuple[Say, ...] = tuple(notes)
 
@@ -169,6 +171,7 @@ class GcsLink:
         """
         if t_sim is not None:
             self.time_boot_ms = int(t_sim * 1000.0) & 0xFFFFFFFF
+        heard = False
         while True:
             try:
                 data, addr = self.sock.recvfrom(65536)
@@ -176,6 +179,7 @@ class GcsLink:
                 break
             except OSError:
                 break  # ICMP port unreachable from a peer that went away
+            heard = True
             msgs = self.codec.decode(data)
             if not msgs:
                 continue  # garbage: counted by the codec, and not a station
@@ -196,6 +200,9 @@ class GcsLink:
                     self._send(self.codec.statustext(
                         d.MAV_SEVERITY_WARNING, f"{msg.get_type()} ignored: {exc}"), to=addr)
         now = self.clock()
+        if not heard and now < self._wake:
+            return  # nothing arrived and nothing is due: the control loop's common case
+        self._wake = now + HOUSEKEEPING_S
         for addr, last in list(self.heard.items()):  # stations gone quiet stop getting streams
             if now - last > PEER_TIMEOUT:
                 del self.heard[addr]
@@ -213,13 +220,14 @@ class GcsLink:
                 continue
             due = self.next_due.get(mid, 0.0)
             if now >= due:
-                self.next_due[mid] = max(due + period, now) if due else now + period
+                self.next_due[mid] = due = max(due + period, now) if due else now + period
                 try:
                     msg = self._build(mid)
                 except (ValueError, OverflowError, struct.error):
                     msg = None  # a state no field can carry (a diverged plant): skip it
                 if msg is not None:
                     self._send([msg])
+            self._wake = min(self._wake, due)
 
     def _route(self, replies) -> None:
         for msg, dest in replies:
