@@ -42,6 +42,7 @@ from autopilot.flight.vehicle import MODES, Vehicle
 
 
 SPIN_S = float(os.environ.get("AIRSHIP_SPIN_S", "0.002"))  # s polled before sleeping
+STATUS_REPEAT_S = 1.0  # s of wall time between repeats of an unchanged status topic
 
 
 def _spin_ready(sock, seconds: float) -> bool:
@@ -109,6 +110,7 @@ class Autopilot:
         self.fresh = False
         self.stop = False
         self._status_sent = None
+        self._status_wall = 0.0
 
     def close(self) -> None:
         self.sock.close()
@@ -202,15 +204,21 @@ class Autopilot:
                 self.gcs.poll(m.t)
 
     def _publish_status(self) -> None:
-        """Telemetry's status topic when the status changed outside a control tick."""
+        """Telemetry's status topic when the status changed outside a control tick, and again
+        every STATUS_REPEAT_S of wall time: before arming, simulated time stands still at the
+        scenario's start, and a subscriber that joins then still learns the vehicle's state."""
         v = self.vehicle
         if self.telemetry is None:
             return
         status = self.status()
+        now = time.monotonic()
+        t = v.measurement.t if v.measurement is not None else 0.0
         if status != self._status_sent:
-            self._status_sent = status
-            t = v.measurement.t if v.measurement is not None else 0.0
+            self._status_sent, self._status_wall = status, now
             self.telemetry.publish(t, None, None, status, self.stats_for_telemetry())
+        elif now - self._status_wall >= STATUS_REPEAT_S:
+            self._status_wall = now
+            self.telemetry.publish_status(t, status)
 
     def _time_went_back(self, m: Measurement) -> None:
         """A new simulation (a restarted SITL): a new flight, which starts disarmed."""

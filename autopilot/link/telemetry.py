@@ -86,6 +86,16 @@ class Telemetry(Z.RatePublisher):
         except Exception as exc:  # noqa: BLE001 - telemetry must never stop the control loop
             self._error("publish", exc)
 
+    def publish_status(self, t: float, status: dict) -> None:
+        """The status topic now, changed or not (for a subscriber that joined since). Never
+        raises, as :meth:`publish`."""
+        try:
+            if not self.closed and self._status_on:
+                self._status_prev = dict(status)
+                self._send("status", float(t), dict(status))
+        except Exception as exc:  # noqa: BLE001 - telemetry must never stop the control loop
+            self._error("status", exc)
+
     def _publish_due(self, t, m, log, status, timing) -> None:
         t0 = time.perf_counter()
         t = float(t)

@@ -181,12 +181,15 @@ class GroundClient:
         return m.param_value
 
     def param_set(self, name: str, value: float, timeout: float = 3.0) -> tuple[float, str]:
-        """``(value in force, refusal text or '')``; the vehicle echoes every set."""
+        """``(value in force, refusal text or '')``; the vehicle echoes every set.
+
+        As fast as the vehicle answers: the echo ends the wait, and a refusal's STATUSTEXT
+        has arrived by then (the vehicle sends it first, on the same socket).
+        """
         n_texts = len(self.texts)
         m = self.wait("PARAM_VALUE", lambda m: m.param_id == name, timeout,
                       poke=lambda: self.send(d.MAVLink_param_set_message(
                           1, 1, name.encode(), float(value), d.MAV_PARAM_TYPE_REAL32)))
-        self.pump(0.05)
         refusals = [t for t in self.texts[n_texts:] if "refused" in t and name in t]
         want = struct.unpack("<f", struct.pack("<f", float(value)))[0]  # PARAM_VALUE: float32
         ok = m.param_value == want

@@ -16,6 +16,7 @@ import sys
 import time
 
 import numpy as np
+import orjson
 
 from airship.io import zenoh_link as Z
 from airship.physics import dynamics as D
@@ -35,11 +36,12 @@ def record(out_path, instance: int = 0, sysid: int = 1, duration: float | None =
 
     def on_sample(sample):
         key = str(sample.key_expr)
-        text = sample.payload.to_bytes().decode("utf-8", "replace")
+        raw = sample.payload.to_bytes()
         try:
-            obj = json.loads(text)
+            obj = orjson.loads(raw)  # about 3 times json's speed: a flight is 1e4 samples/s
         except ValueError:
             obj = None
+        text = raw.decode("utf-8", "replace")
         if not isinstance(obj, dict):
             bad[0] += 1
             queue.append(json.dumps({"key": key, "rx": time.time(), "payload": None,
