@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from gcs_tools.studies import bench
+from gcs_tools.studies import bench, bench_pair
 from gcs_tools.rig import last_json
 
 
@@ -33,3 +33,16 @@ def test_short_lockstep_flight(tmp_path):
                            autopilot_args=["--arm", "--mode", "AUTO"], timeout=60.0)
     assert res["sitl"]["steps"] == 200 and res["sitl"]["speedup"] > 0.0
     assert res["autopilot"]["ticks"] >= 200 and res["autopilot"]["cycle_us_p50"] > 0.0
+
+
+def test_the_loopback_floor_is_measured_against_a_real_echo_process():
+    out = bench_pair.floor_bench(exchanges=400, batches=2)
+    assert len(out["round_trip_us_batches"]) == 2 and out["round_trip_us"] > 0.0
+    assert out["lockstep_ceiling_realtime_factor_100hz"] == \
+        pytest.approx(out["exchanges_per_s"] / 100.0)
+
+
+def test_setup_sets_every_parameter_and_the_39_item_mission(tmp_path):
+    out = bench_pair.setup_bench(workdir=tmp_path)
+    assert out["parameters"] == 61 and out["mission_items"] == 39
+    assert 0.0 < out["parameters_s"] < out["total_s"]

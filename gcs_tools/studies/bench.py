@@ -14,6 +14,9 @@
   lockstep realtime factor of DO-BSMC2 in Scenario I flying the helix for 120 s, with the
   telemetry off, on (Zenoh), and on at SCHED_CTRL_HZ 20; the SITL's achieved speed-up and the
   autopilot's cycle time, per flight;
+- ``user_paths``, ``setup``, ``first_start``: the pair as the README starts it beside
+  ``airship fly`` and the loopback floor, a flight's set-up over MAVLink, and the first start
+  of a fresh clone (:mod:`gcs_tools.studies.bench_pair`);
 - ``realtime``: both processes paced on the wall clock (``--realtime --speedup 1``) for 20 s:
   the autopilot's start jitter, overruns and cycle time and the SITL's lateness, alone and
   with five Zenoh subscriber processes (``airship record``) attached.
@@ -335,15 +338,24 @@ def _section(fn) -> dict:
 
 
 def run_bench(out_path: str | None = None) -> int:
+    from pathlib import Path
+
+    from gcs_tools.studies import bench_pair
     from gcs_tools.studies.bench_parts import parts_bench
 
+    repo = Path(__file__).resolve().parents[2]
     result = {"machine": machine(), "plant": _section(plant_bench),
               "control": _section(control_bench), "parts": _section(parts_bench),
               "lockstep": _section(lockstep_bench),
+              "user_paths": _section(bench_pair.user_paths_bench),
+              "setup": _section(bench_pair.setup_bench),
               "realtime": _section(realtime_bench),
+              "first_start": _section(lambda: bench_pair.first_start_bench(repo)),
               "targets": {"rk4_step_us": 20.0, "open_loop_sim_s_per_wall_s": 5000.0,
-                          "control_cycle_us": 200.0, "closed_loop_realtime_factor": 300.0,
-                          "lockstep_realtime_factor_with_telemetry": 50.0}}
+                          "control_cycle_us": 30.0, "closed_loop_realtime_factor": 300.0,
+                          "lockstep_realtime_factor_with_telemetry": 100.0,
+                          "fly_over_pair": 0.8, "setup_s": 3.0,
+                          "first_heartbeat_after_make_install_s": 5.0}}
     text = json.dumps(result, indent=2)
     print(text)
     if out_path:
