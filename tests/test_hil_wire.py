@@ -43,7 +43,7 @@ def _sample(rng, kind: int) -> np.ndarray:
 
 def _reference_datagram(v, tu, seq):
     codec = mav.Codec(1, mav.dialect.MAV_COMP_ID_USER1)
-    codec._mav.seq = seq
+    codec.advance_seq(seq)
     m = Measurement.of(v)
     return codec.encode_datagram(mav.encode_sensors(tu, m.p_n, m.q, m.v_b, m.w_b, m.airspeed,
                                                     m.alpha, m.beta, HOME))
@@ -55,10 +55,10 @@ def test_sensor_datagrams_are_pymavlinks_bytes(kind):
         v = _sample(RNG, kind)
         tu, seq = int(RNG.integers(0, 2**40)), int(RNG.integers(0, 256))
         codec = mav.Codec(1, mav.dialect.MAV_COMP_ID_USER1)
-        codec._mav.seq = seq
+        codec.advance_seq(seq)
         link = W.SensorLink(codec, PROFILE, HOME)
         assert link.datagram(v, tu) == _reference_datagram(v, tu, seq)
-        assert codec._mav.seq == (seq + 4) & 0xFF
+        assert codec.next_seq == (seq + 4) & 0xFF
 
 
 def test_sensor_encoding_refuses_what_pymavlink_refuses():
@@ -118,11 +118,11 @@ def test_actuator_answers_are_pymavlinks_bytes_and_values():
         armed, lockstep = bool(RNG.integers(2)), bool(RNG.integers(2))
         period = int(RNG.choice([0, 10000, 50000]))
         ref = mav.Codec(1, 1)
-        ref._mav.seq = seq
+        ref.advance_seq(seq)
         want = ref.encode(mav.encode_actuators(tu, a, PROFILE, lockstep=lockstep, armed=armed,
                                                period_us=period))
         codec = mav.Codec(1, 1)
-        codec._mav.seq = seq
+        codec.advance_seq(seq)
         got = W.ActuatorLink(codec, PROFILE).answer(tu, a, lockstep, armed, period)
         assert got == want
         fast, slow = mav.Codec(), mav.Codec()

@@ -1,28 +1,22 @@
 """The HIL messages framed in compiled code: the lockstep exchange's hot path.
 
-Each lockstep exchange encodes one sensor datagram (ODOMETRY, AOA_SSA, AIRSPEED,
-HIL_STATE_QUATERNION) and one HIL_ACTUATOR_CONTROLS, and decodes both. Through pymavlink's
-message objects that costs about 300 us per exchange on the machines of BENCHMARKS.md, more
-than the plant, the control tick and the loopback round trip together. The kernels here write
-and read the same bytes into preallocated buffers, with the dialect's layouts, CRC extras and
-MAVLink 2 rules (trailing zero bytes of a payload trimmed on encode, zero-extended on decode,
-CRC-16/MCRF4XX over header, payload and CRC extra).
+Each exchange encodes and decodes one sensor datagram (ODOMETRY, AOA_SSA, AIRSPEED,
+HIL_STATE_QUATERNION) and one HIL_ACTUATOR_CONTROLS. Through pymavlink's message objects that
+costs about 300 us (BENCHMARKS.md), more than the plant, the tick and the round trip together.
+The kernels here write and read the same bytes in preallocated buffers by the MAVLink 2 rules
+(trailing zero bytes trimmed on encode and zero-extended on decode; CRC-16/MCRF4XX over header,
+payload and CRC extra). An accelerator, not a second protocol:
 
-They are an accelerator, not a second protocol:
-
-- the layouts are read from the dialect's message classes in :mod:`airship.io.mavlink` at
-  import (offsets, lengths, CRC extras), not written down twice;
+- the layouts (offsets, lengths, CRC extras) are read from the dialect's message classes;
 - an encoder gives up (returns 0) where :func:`~airship.io.mavlink.encode_sensors` or
-  :func:`~airship.io.mavlink.encode_actuators` would raise, and the caller takes that path,
-  which raises with its message;
-- a decoder takes only a datagram made entirely of well-formed, unsigned frames of the messages
-  it knows; anything else (garbage, a bad CRC, a truncated frame, a signed or unknown frame)
-  goes to :meth:`~airship.io.mavlink.Codec.decode`, which drops and counts what is malformed.
+  :func:`~airship.io.mavlink.encode_actuators` raises, and the caller takes that path;
+- a decoder takes only a datagram made entirely of well-formed, unsigned frames it knows;
+  anything else goes to :meth:`~airship.io.mavlink.Codec.decode`, which drops and counts what
+  is malformed.
 
-Tests prove both directions equal, byte for byte and bit for bit, to the pymavlink path
-(``tests/test_hil_wire.py``). :class:`SensorLink` and :class:`ActuatorLink` are the two ends'
-adapters; each keeps a :class:`~airship.io.mavlink.Codec` for the sequence numbers, the counters
-and the general path.
+``tests/test_hil_wire.py`` proves both directions equal to pymavlink's, byte for byte and bit
+for bit. :class:`SensorLink` and :class:`ActuatorLink` are the two ends; each keeps a
+:class:`~airship.io.mavlink.Codec` for the sequence numbers, the counters and the general path.
 """
 
 from __future__ import annotations
@@ -46,53 +40,41 @@ _MAX_FRAMES = 16  # frames one datagram may hold on the fast path
 _SIZES = {"B": 1, "b": 1, "h": 2, "H": 2, "i": 4, "I": 4, "f": 4, "Q": 8, "q": 8, "d": 8}
 
 
-def _offsets(cls) -> dict[str, int]:
-    """Byte offset of each field of a dialect message class in its (untrimmed) payload."""
+def _layout(cls) -> tuple[int, int, int, dict[str, int]]:
+    """(message id, CRC extra, payload length, byte offset of each field in the untrimmed
+    payload) of a dialect message class."""
     tokens = re.findall(r"(\d*)([a-zA-Z])", cls.unpacker.format.lstrip("<"))
     offsets, at = {}, 0
     for name, (count, kind) in zip(cls.ordered_fieldnames, tokens, strict=True):
         offsets[name] = at
         at += _SIZES[kind] * int(count or 1)
     assert at == cls.unpacker.size, cls.msgname
-    return offsets
+    return cls.id, cls.crc_extra, at, offsets
 
 
-_ODO, _AOA, _AIR, _HSQ, _ACT = (
-    _offsets(c) for c in (_D.MAVLink_odometry_message, _D.MAVLink_aoa_ssa_message,
-                          _D.MAVLink_airspeed_message, _D.MAVLink_hil_state_quaternion_message,
-                          _D.MAVLink_hil_actuator_controls_message))
-
-ODO_ID, ODO_CRC = _D.MAVLink_odometry_message.id, _D.MAVLink_odometry_message.crc_extra
-ODO_LEN = _D.MAVLink_odometry_message.unpacker.size
-ODO_T, ODO_X, ODO_Q, ODO_VX, ODO_P = _ODO["time_usec"], _ODO["x"], _ODO["q"], _ODO["vx"], \
-    _ODO["rollspeed"]
-ODO_POSE_COV, ODO_VEL_COV = _ODO["pose_covariance"], _ODO["velocity_covariance"]
-ODO_FRAME, ODO_CHILD, ODO_ESTIMATOR = _ODO["frame_id"], _ODO["child_frame_id"], \
-    _ODO["estimator_type"]
-AOA_ID, AOA_CRC = _D.MAVLink_aoa_ssa_message.id, _D.MAVLink_aoa_ssa_message.crc_extra
-AOA_LEN = _D.MAVLink_aoa_ssa_message.unpacker.size
+(ODO_ID, ODO_CRC, ODO_LEN, _ODO), (AOA_ID, AOA_CRC, AOA_LEN, _AOA), \
+    (AIR_ID, AIR_CRC, AIR_LEN, _AIR), (HSQ_ID, HSQ_CRC, HSQ_LEN, _HSQ), \
+    (ACT_ID, ACT_CRC, ACT_LEN, _ACT) = (
+        _layout(c) for c in (_D.MAVLink_odometry_message, _D.MAVLink_aoa_ssa_message,
+                             _D.MAVLink_airspeed_message,
+                             _D.MAVLink_hil_state_quaternion_message,
+                             _D.MAVLink_hil_actuator_controls_message))
+ODO_T, ODO_X, ODO_POSE_COV = _ODO["time_usec"], _ODO["x"], _ODO["pose_covariance"]
+ODO_FRAME, ODO_CHILD = _ODO["frame_id"], _ODO["child_frame_id"]
+ODO_ESTIMATOR = _ODO["estimator_type"]
 AOA_T, AOA_AOA, AOA_SSA = _AOA["time_usec"], _AOA["AOA"], _AOA["SSA"]
-AIR_ID, AIR_CRC = _D.MAVLink_airspeed_message.id, _D.MAVLink_airspeed_message.crc_extra
-AIR_LEN = _D.MAVLink_airspeed_message.unpacker.size
-AIR_SPEED, AIR_PRESS, AIR_TEMP, AIR_FLAGS = _AIR["airspeed"], _AIR["raw_press"], \
-    _AIR["temperature"], _AIR["flags"]
-HSQ_ID = _D.MAVLink_hil_state_quaternion_message.id
-HSQ_CRC = _D.MAVLink_hil_state_quaternion_message.crc_extra
-HSQ_LEN = _D.MAVLink_hil_state_quaternion_message.unpacker.size
-HSQ_T, HSQ_Q, HSQ_P, HSQ_LAT, HSQ_VX, HSQ_IAS = _HSQ["time_usec"], \
-    _HSQ["attitude_quaternion"], _HSQ["rollspeed"], _HSQ["lat"], _HSQ["vx"], \
-    _HSQ["ind_airspeed"]
-ACT_ID = _D.MAVLink_hil_actuator_controls_message.id
-ACT_CRC = _D.MAVLink_hil_actuator_controls_message.crc_extra
-ACT_LEN = _D.MAVLink_hil_actuator_controls_message.unpacker.size
-ACT_T, ACT_FLAGS, ACT_CONTROLS, ACT_MODE = _ACT["time_usec"], _ACT["flags"], \
-    _ACT["controls"], _ACT["mode"]
+AIR_SPEED, AIR_PRESS = _AIR["airspeed"], _AIR["raw_press"]
+AIR_TEMP, AIR_FLAGS = _AIR["temperature"], _AIR["flags"]
+HSQ_T, HSQ_Q, HSQ_P = _HSQ["time_usec"], _HSQ["attitude_quaternion"], _HSQ["rollspeed"]
+HSQ_LAT, HSQ_VX, HSQ_IAS = _HSQ["lat"], _HSQ["vx"], _HSQ["ind_airspeed"]
+ACT_T, ACT_FLAGS, ACT_CONTROLS, ACT_MODE = (_ACT[k] for k in ("time_usec", "flags",
+                                                              "controls", "mode"))
 MAX_PAYLOAD = max(ODO_LEN, AOA_LEN, AIR_LEN, HSQ_LEN, ACT_LEN)
 
 FRAME_LOCAL_NED, FRAME_BODY_FRD = mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_FRD
 ESTIMATOR_UNKNOWN = _D.MAV_ESTIMATOR_TYPE_UNKNOWN
 AIRSPEED_USING = _D.AIRSPEED_SENSOR_USING
-NEXT_CHANNEL, N_CONTROLS = mav.NEXT_CHANNEL, mav.N_CONTROLS
+NEXT_CHANNEL = mav.NEXT_CHANNEL
 F32_OVERFLOW = 2.0**128 - 2.0**103  # the smallest magnitude that rounds to float32 infinity
 MARKER_V2 = mav._V2
 SENSOR_DATAGRAM_MAX = 4 * 12 + ODO_LEN + AOA_LEN + AIR_LEN + HSQ_LEN
@@ -106,14 +88,13 @@ SENSOR_DATAGRAM_MAX = 4 * 12 + ODO_LEN + AOA_LEN + AIR_LEN + HSQ_LEN
 def crc_accumulate(buf, start, end, crc):
     """CRC-16/MCRF4XX (MAVLink's X.25) of ``buf[start:end]``, continuing from ``crc``."""
     for i in range(start, end):
-        tmp = (int(buf[i]) ^ (crc & 0xFF)) & 0xFF
-        tmp = (tmp ^ (tmp << 4)) & 0xFF
-        crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+        crc = _crc_byte(crc, int(buf[i]))
     return crc
 
 
 @njit(cache=True)
 def _crc_byte(crc, b):
+    """The CRC ``crc`` continued by the byte ``b``."""
     tmp = (b ^ (crc & 0xFF)) & 0xFF
     tmp = (tmp ^ (tmp << 4)) & 0xFF
     return ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
@@ -416,12 +397,6 @@ class _Link:
         self.buf = np.zeros(max(SENSOR_DATAGRAM_MAX, 12 + ACT_LEN) + 16, np.uint8)
         self.hdr = np.zeros((_MAX_FRAMES + 1, 5), np.int64)
 
-    def _next_seq(self, frames: int) -> int:
-        m = self.codec._mav
-        seq = m.seq
-        m.seq = (seq + frames) & 0xFF
-        return seq
-
     def _received(self, frames: int) -> None:
         c = self.codec
         c.datagrams += 1
@@ -449,13 +424,13 @@ class SensorLink(_Link):
     def datagram(self, v: np.ndarray, tu: int) -> bytes:
         """The sensor datagram of the sample ``v`` (``S_*`` layout) at ``tu`` us."""
         c, h = self.codec, self.home
-        n = encode_sensor_frames(self.buf, v, tu, c._mav.seq, c.src_system, c.src_component,
+        n = encode_sensor_frames(self.buf, v, tu, c.next_seq, c.src_system, c.src_component,
                                  h.lat_deg, h.lon_deg, h.alt_m)
         if n == 0:  # the general path raises with the reason
             m = Measurement.of(v)
             return c.encode_datagram(mav.encode_sensors(tu, m.p_n, m.q, m.v_b, m.w_b,
                                                         m.airspeed, m.alpha, m.beta, h))
-        self._next_seq(4)
+        c.advance_seq(4)
         return self.buf[:n].tobytes()
 
     def answers(self, data: bytes, tu: int) -> tuple[np.ndarray | None, float, bool, int]:
@@ -472,18 +447,15 @@ class SensorLink(_Link):
                 return None, 0.0, False, int(info[3])
             return act, info[1] * 1e-6, bool(info[2] & mav.MAV_MODE_FLAG_SAFETY_ARMED), \
                 int(info[3])
-        out, stale = None, 0
-        for msg in self.codec.decode(data):
+        out, stale = (None, 0.0, False), 0
+        for msg in self.codec.decode(data):  # the general path: the first answer counts
             if msg.get_msgId() != mav.MSG_ID_HIL_ACTUATOR_CONTROLS:
                 continue
             msg_tu, a = mav.decode_actuators(msg, self.profile)
-            if msg_tu != tu:
-                stale += 1
-            elif out is None:
-                out = (a, mav.actuator_period(msg),
-                       bool(msg.mode & mav.MAV_MODE_FLAG_SAFETY_ARMED))
-        if out is None:
-            return None, 0.0, False, stale
+            if msg_tu == tu:
+                out = (a, mav.actuator_period(msg), bool(msg.mode & mav.MAV_MODE_FLAG_SAFETY_ARMED))
+                break
+            stale += 1
         return (*out, stale)
 
 
@@ -519,9 +491,9 @@ class ActuatorLink(_Link):
         if a.shape == (N_ACT,) and 0 <= tu <= mav.TIME_USEC_MAX and \
                 isinstance(period_us, int) and 0 <= period_us < 2**24:
             n = encode_actuator_frame(self.buf, a, self.scales, tu, mode, flags, period_us,
-                                      c._mav.seq, c.src_system, c.src_component)
+                                      c.next_seq, c.src_system, c.src_component)
         if n == 0:  # the general path raises with the reason
             return c.encode(mav.encode_actuators(tu, a, self.profile, lockstep=lockstep,
                                                  armed=armed, period_us=period_us))
-        self._next_seq(1)
+        c.advance_seq(1)
         return self.buf[:n].tobytes()

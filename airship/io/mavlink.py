@@ -177,6 +177,15 @@ class Codec:
     def src_component(self) -> int:
         return self._mav.srcComponent
 
+    @property
+    def next_seq(self) -> int:
+        """The sequence number of the next packet encoded."""
+        return self._mav.seq
+
+    def advance_seq(self, packets: int) -> None:
+        """Count ``packets`` framed elsewhere (:mod:`airship.io.hil_wire`) from ``next_seq``."""
+        self._mav.seq = (self._mav.seq + packets) & 0xFF
+
     def stats(self) -> dict[str, int]:
         """The counters, for logs and link health."""
         return {k: getattr(self, k) for k in

@@ -3,10 +3,10 @@ scripts expect of a vehicle (docs/ground-stations.md).
 
 - **Addressing.** One UDP socket, bound to 127.0.0.1:14555 (plus 10 per instance: where
   ``airship param``, ``mavproxy.py --master=udpout:127.0.0.1:14555`` or a second station can
-  reach it). It sends to 127.0.0.1:14550 (plus 10 per instance) and to
-  every station that has spoken to it, and answers each request to the address it came from,
-  so ``mavproxy.py --master=udpin:127.0.0.1:14550`` and QGroundControl connect with no flags.
-  System 1, component 1, MAVLink 2.
+  reach it). It sends to 127.0.0.1:14550 (plus 10 per instance) and to every station that has
+  spoken to it, and answers each request to the address it came from, so ``mavproxy.py
+  --master=udpin:127.0.0.1:14550`` and QGroundControl connect with no flags. System 1,
+  component 1, MAVLink 2.
 - **Streams** on the wall clock, stamped with the simulation's time (``time_boot_ms``):
   HEARTBEAT and SYS_STATUS at 1 Hz, ATTITUDE, LOCAL_POSITION_NED, GLOBAL_POSITION_INT (geodetic
   from the HOME_* parameters), VFR_HUD, NAV_CONTROLLER_OUTPUT and SERVO_OUTPUT_RAW at
@@ -46,7 +46,7 @@ GCS_PORT = 14550
 GCS_LISTEN_PORT = 14555  # where the link also listens: tools can speak to it with udpout
 HEARTBEAT_PERIOD = 1.0  # s, wall clock
 PEER_TIMEOUT = 10.0  # s: a station not heard from this long gets no more streams
-HOUSEKEEPING_S = 0.01  # s of wall time between checks of streams and timeouts when nothing arrives
+HOUSEKEEPING_S = 0.01  # s (wall) between checks of streams and timeouts when nothing arrives
 FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 0  # 0.1.0, FIRMWARE_VERSION_TYPE_DEV
 
 d = mav.dialect
@@ -128,8 +128,7 @@ class GcsLink:
         self.refused = 0   # PARAM_SETs refused
         self.ignored = 0   # messages dropped for values nothing here can use
         self.heard: dict[tuple, float] = {}
-        self.load = 0.0  # control cycle time / period, for SYS_STATUS
-        self._wake = 0.0  # wall time of the next housekeeping (streams, timeouts)
+        self.load, self._wake = 0.0, 0.0  # cycle time / period (SYS_STATUS); next housekeeping
         self.time_boot_ms = 0
         self.notes: tuple[Say, ...] = tuple(notes)
 
@@ -171,7 +170,7 @@ class GcsLink:
         """
         if t_sim is not None:
             self.time_boot_ms = int(t_sim * 1000.0) & 0xFFFFFFFF
-        heard = False
+        datagrams = self.codec.datagrams
         while True:
             try:
                 data, addr = self.sock.recvfrom(65536)
@@ -179,7 +178,6 @@ class GcsLink:
                 break
             except OSError:
                 break  # ICMP port unreachable from a peer that went away
-            heard = True
             msgs = self.codec.decode(data)
             if not msgs:
                 continue  # garbage: counted by the codec, and not a station
@@ -200,7 +198,7 @@ class GcsLink:
                     self._send(self.codec.statustext(
                         d.MAV_SEVERITY_WARNING, f"{msg.get_type()} ignored: {exc}"), to=addr)
         now = self.clock()
-        if not heard and now < self._wake:
+        if self.codec.datagrams == datagrams and now < self._wake:
             return  # nothing arrived and nothing is due: the control loop's common case
         self._wake = now + HOUSEKEEPING_S
         for addr, last in list(self.heard.items()):  # stations gone quiet stop getting streams
