@@ -10,6 +10,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --disable-pip-version-check -e '.[test]'
 	$(PY) -m pip install -q --disable-pip-version-check --no-deps 'mavproxy==1.8.75'
+	$(VENV)/bin/airship warm
 	touch $(STAMP)
 
 install: $(STAMP)

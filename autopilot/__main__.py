@@ -5,6 +5,12 @@ Talks HIL to the SITL (docs/sitl-interface.md), MAVLink to ground stations on UD
 the table's defaults, overlaid by the ready set ``--controller`` (or ``--defaults FILE``), then
 by the values stored by earlier PARAM_SETs in ``--state-dir`` (as ArduPilot's defaults file
 and EEPROM); ``--wipe`` forgets the stored values and the mission. It boots disarmed in HOLD.
+
+Before its loop starts it loads the compiled kernels of the control tick and of the HIL link
+from numba's on-disk cache. The first start after an install or an upgrade compiles them
+instead (about 20 s): it says so on stderr and to every ground station, and the ground link
+answers and sends its HEARTBEAT meanwhile. ``airship warm`` (run by ``make install``) compiles
+them ahead.
 """
 
 from __future__ import annotations
@@ -14,6 +20,7 @@ import json
 import os
 import signal
 import sys
+import threading
 from pathlib import Path
 
 from airship.io import mavlink as mav
@@ -26,6 +33,8 @@ from params import table
 
 PARAMS_FILE = "params.json"
 MISSION_FILE = "mission.json"
+COMPILE_NOTICE = ("compiling flight-control kernels (first start after install or upgrade; "
+                  "about 20 s; run 'airship warm' ahead)")
 
 
 def default_state_dir(instance: int) -> Path:
@@ -101,6 +110,9 @@ def main(argv=None) -> int:
         say(Severity.WARNING, f"Params: {text}")
         print(f"autopilot: {text}", file=sys.stderr)
     missions = _mission_server(state_dir / MISSION_FILE, vehicle, say)
+    if cache_is_cold(flight_kernels()):
+        say(Severity.NOTICE, COMPILE_NOTICE)
+        print(f"autopilot: {COMPILE_NOTICE}", file=sys.stderr, flush=True)
     notes = tuple(say.said)  # what the stores said at boot, for every station to hear
     if mode is not None:
         out = vehicle.set_mode(mode)
@@ -129,8 +141,9 @@ def main(argv=None) -> int:
         print(f"autopilot: cannot bind UDP port {args.hil_port or hil_port}: {exc.strerror}",
               file=sys.stderr)
         return 2
+    gcs.poll()  # the first HEARTBEAT, before what the vehicle has to say
     say.to(gcs)
-    warm_up(vehicle)
+    _serving(gcs, lambda: warm_up(vehicle))
 
     def _stop(signum, frame):
         loop.stop = True
@@ -149,18 +162,73 @@ def main(argv=None) -> int:
     return 0
 
 
+def flight_kernels() -> tuple:
+    """The kernels of :func:`warm_up` whose cache says whether a start compiles: the control
+    tick (every block of the core, nearly all of the compiling) and the autopilot's end of
+    the HIL framing."""
+    from airship.io import hil_wire
+    from autopilot.control.core import tick
+
+    return tick, hil_wire.decode_sensor_frames, hil_wire.encode_actuator_frame
+
+
+def cache_is_cold(kernels) -> bool:
+    """True when numba's on-disk cache holds no version of one of ``kernels`` (numba
+    dispatchers with ``cache=True``) compiled from the present source for this machine, so
+    that calling it compiles; False when all are there, and also when the cache cannot be read
+    (then nothing is worth saying)."""
+    try:
+        for kernel in kernels:
+            cache = kernel._cache
+            codegen = kernel.targetctx.codegen()
+            index = cache._cache_file._load_index()
+            if not any(cache._index_key(key[0], codegen) == key for key in index):
+                return True
+    except Exception:  # numba's internals moved or the cache is unreadable: say nothing
+        return False
+    return False
+
+
 def warm_up(vehicle: Vehicle) -> None:
-    """Load the compiled kernels and the controller's imports before the loop starts, so that
-    the first tick does not pay for them (about 0.3-0.9 s otherwise)."""
+    """Load the compiled kernels and the controller's imports before the loop starts: one
+    sensor datagram through the HIL link's decoder, one control tick, one answer encoded and
+    the telemetry's tracking error, so that the first exchange with the SITL does not pay for
+    them (0.3-0.9 s from the cache, about 20 s to compile on a first start)."""
+    from airship.io import hil_wire
+    from airship.physics import frames
     from airship.physics import state as S
     from airship.mission.trajectory import Helix
-    from autopilot.control.core import AutopilotCore, Measurement
+    from autopilot.control.core import AutopilotCore
 
     x = S.State(p_n=(0.0, 0.0, -20000.0), euler=(0.0, 0.0, 0.0), v_b=(18.0, 0.0, 0.0),
                 w_b=(0.0, 0.0, 0.0)).pack()
+    sensors = mav.Codec(1, mav.dialect.MAV_COMP_ID_USER1).encode_datagram(
+        mav.encode_sensors(0, x[S.PN], x[S.QUAT], x[S.VB], x[S.WB], 18.0, 0.0, 0.0))
+    wire = hil_wire.ActuatorLink(mav.Codec(1, 1), vehicle.profile)
     core = AutopilotCore(vehicle.profile, vehicle.params, Helix())
-    core.step(Measurement(t=0.0, p_n=x[S.PN], q=x[S.QUAT], v_b=x[S.VB], w_b=x[S.WB],
-                          airspeed=18.0, alpha=0.0, beta=0.0))
+    wire.answer(0, core.step(wire.measurement(sensors)), True, False, 10000)
+    frames.wrap_angles(core.last.eta - core.last.eta_d)
+
+
+def _serving(gcs: GcsLink, work) -> None:
+    """Run ``work`` while the ground link answers stations and sends its streams, so that a
+    station connecting while the kernels compile sees the vehicle and hears why it waits
+    (the notes it gets on first contact); ``work``'s exception is raised here."""
+    failed: list[BaseException] = []
+
+    def run():
+        try:
+            work()
+        except BaseException as exc:  # handed to the main thread
+            failed.append(exc)
+
+    worker = threading.Thread(target=run, name="warm-up", daemon=True)
+    worker.start()
+    while worker.is_alive():
+        gcs.poll()
+        worker.join(0.05)
+    if failed:
+        raise failed[0]
 
 
 class _Announcer:

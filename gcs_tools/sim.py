@@ -177,9 +177,26 @@ def fly(controller: str, scenario: Scenario, profile: V.VehicleProfile,
 
 
 def warm_kernels() -> None:
-    """Compile (or load from numba's on-disk cache) the plant's, the wire's and the control
-    tick's kernels by flying a few ticks in process. Processes started afterwards load them
-    from the cache in milliseconds instead of compiling for 10-20 s each on a fresh checkout,
-    which would stall a SITL and autopilot pair that start together."""
-    fly("do-bsmc2", get_scenario("I", disturbance_scale=0.0127), V.PAPER_DT, duration=0.05,
-        wire=True)
+    """Compile (or load from numba's on-disk cache) every kernel the SITL, the autopilot and
+    this loop use: a few ticks of Scenario III flown in process (the plant with the
+    aerodynamic uncertainty, the wire's rounding, the control tick), the SITL's truth, the
+    autopilot process's own warm-up, and one HIL exchange through both ends of
+    :mod:`airship.io.hil_wire`. Processes started afterwards load them from the cache in well
+    under a second instead of compiling for 10-20 s each on a fresh checkout, which would
+    stall a SITL and autopilot pair that start together (``airship warm``)."""
+    from airship.io import hil_wire
+    from autopilot.__main__ import warm_up
+    from autopilot.flight.vehicle import Vehicle
+    from sitl.truth import uncertainty_force
+
+    scenario, profile = get_scenario("III", disturbance_scale=0.0127), V.PAPER_DT
+    flight = fly("do-bsmc2", scenario, profile, duration=0.05, wire=True)
+    warm_up(Vehicle(profile, table.load_set("do-bsmc2")))
+    plant = Plant(profile, scenario.env, scenario.x0)
+    uncertainty_force(plant)
+    sample = np.empty(S.N_SENSORS)
+    plant.sense(sample, np.empty(3))
+    sitl_end = hil_wire.SensorLink(mav.Codec(1, mav.dialect.MAV_COMP_ID_USER1), profile)
+    autopilot_end = hil_wire.ActuatorLink(mav.Codec(1, 1), profile)
+    autopilot_end.measurement(sitl_end.datagram(sample, 0))
+    sitl_end.answers(autopilot_end.answer(0, flight.cmd[-1], True, True, 10000), 0)

@@ -5,7 +5,8 @@ scenario's disturbance), ``compare`` (controllers through a scenario, in process
 ``autopilot`` (the two processes), ``param``, ``arm``, ``disarm``, ``mode`` and ``mission``
 (a running autopilot over MAVLink; ``mission helix`` writes the paper's helix as a file),
 ``monitor`` and ``record`` (Zenoh telemetry),
-``demo`` (the main job of ``make demo``), ``bench`` (``make bench``).
+``demo`` (the main job of ``make demo``), ``bench`` (``make bench``), ``warm`` (the compiled
+kernels into numba's cache, run by ``make install``).
 Bad arguments exit with code 2 and a message that names what is wrong.
 """
 
@@ -137,6 +138,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="speed of the plant (`make bench`)")
     p.add_argument("--out", default=None, help="also write the JSON to this file")
+
+    sub.add_parser("warm", help="compile the flight kernels into numba's cache ahead of the "
+                                "processes (`make install` does)")
     return parser
 
 
@@ -259,6 +263,10 @@ def main(argv=None) -> int:
         from gcs_tools.studies.bench import run_bench
 
         return run_bench(args.out)
+    if args.command == "warm":
+        from gcs_tools.warm import run_warm
+
+        return run_warm()
     if hasattr(args, "func"):
         return args.func(args)
     parser.error(f"unknown command {args.command!r}")
