@@ -13,7 +13,8 @@
 - ``setup``: the set-up of a flight at protocol speed: every parameter of the DO-BSMC2 set by
   PARAM_SET, the helix as a 39-item waypoint mission, AUTO and arming, timed from the ground.
 - ``first_start``: a clone of the committed HEAD, ``make install`` in it, then the time from
-  starting ``airship autopilot`` to its first HEARTBEAT.
+  starting ``airship autopilot`` to its first HEARTBEAT and to its first answer over the HIL
+  link, and the same with numba's cache emptied (what a start that must compile costs).
 
 The pair and ``fly`` alternate (pair, fly, pair, fly) and their ratio is taken of the medians:
 the machine's speed drifts, so only figures of one run are compared.
@@ -24,7 +25,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import signal
 import socket
 import statistics
 import subprocess
@@ -215,9 +215,7 @@ def setup_bench(workdir=None) -> dict:
 
 def first_start_bench(repo: Path, timeout: float = 900.0) -> dict:
     """Clone ``repo``'s HEAD, ``make install`` in the clone, and time its first autopilot
-    start to the first HEARTBEAT (and, for contrast, a start with an empty compile cache)."""
-    from gcs_tools.ground.client import GroundClient
-
+    start (and, for contrast, a start with an empty compile cache): :func:`_first_start`."""
     base = Path(tempfile.mkdtemp(prefix="airship-first-"))
     clone = base / "clone"
     try:
@@ -231,29 +229,56 @@ def first_start_bench(repo: Path, timeout: float = 900.0) -> dict:
                                         capture_output=True, text=True).stdout.strip()}
         for name, env in (("after_make_install", {}),
                           ("cache_empty", {"NUMBA_CACHE_DIR": str(base / "empty-cache")})):
-            out[name + "_heartbeat_s"] = _time_to_heartbeat(clone, base / name, env,
-                                                             GroundClient)
+            out[name] = _first_start(clone, base / name, env)
     finally:
         shutil.rmtree(base, ignore_errors=True)
     return out
 
 
-def _time_to_heartbeat(clone: Path, state: Path, env: dict, client_cls) -> float:
-    gcs_port, listen = free_udp_ports(2)
-    sitl_port, hil_port = free_udp_ports(2)
+def _first_start(clone: Path, state: Path, env: dict) -> dict:
+    """Seconds from starting the clone's ``airship autopilot`` to its first HEARTBEAT and to
+    its first answer to a sensor datagram (this process standing in for the SITL)."""
+    import numpy as np
+
+    from airship.io import hil_wire, mavlink as mav
+    from airship.physics import state as S
+    from airship.physics import vehicle as V
+    from gcs_tools.ground.client import GroundClient
+    from sitl.plant import Plant
+    from sitl.scenarios import get_scenario
+
+    gcs_port, listen, sitl_port, hil_port = free_udp_ports(4)
     cmd = [str(clone / ".venv" / "bin" / "airship"), "autopilot", "--telemetry", "off",
            "--state-dir", str(state), "--gcs-port", str(gcs_port), "--gcs-listen-port",
            str(listen), "--sitl-port", str(sitl_port), "--hil-port", str(hil_port)]
-    with client_cls(port=listen, bind_port=gcs_port) as g:
+    sc = get_scenario("I")
+    sample = np.empty(S.N_SENSORS)
+    Plant(V.PAPER_DT, sc.env, sc.x0).sense(sample, np.empty(3))
+    link = hil_wire.SensorLink(mav.Codec(1, mav.dialect.MAV_COMP_ID_USER1), V.PAPER_DT)
+    datagram = link.datagram(sample, 0)
+    sitl = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sitl.bind(("127.0.0.1", sitl_port))
+    sitl.settimeout(0.05)
+    out = {}
+    with GroundClient(port=listen, bind_port=gcs_port) as g:
         t0 = time.perf_counter()
         proc = subprocess.Popen(cmd, cwd=clone, env={**os.environ, **env},
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
             g.wait_heartbeat(120.0)
-            return time.perf_counter() - t0
+            out["heartbeat_s"] = time.perf_counter() - t0
+            while time.perf_counter() - t0 < 300.0:
+                sitl.sendto(datagram, ("127.0.0.1", hil_port))
+                try:
+                    if link.answers(sitl.recv(65536), 0)[0] is not None:
+                        out["first_answer_s"] = time.perf_counter() - t0
+                        break
+                except (socket.timeout, ConnectionRefusedError):
+                    pass
         finally:
-            proc.send_signal(signal.SIGTERM)
+            sitl.close()
             stop_process(proc)
+    return out
 
 
 if __name__ == "__main__" and len(sys.argv) == 5 and sys.argv[1] == "echo":
