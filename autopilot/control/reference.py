@@ -97,6 +97,8 @@ import numpy as np
 
 from airship.mission import items as msn
 from airship.mission.geodesy import Home
+from autopilot.control.atoms import Atom, eval_atom, sample_atoms
+from autopilot.control.atoms import table as atoms_table
 from autopilot.control.route import Knot, Piece, Route, lay_out
 
 BLEND_SHARE = 0.25
@@ -159,34 +161,8 @@ class _Interval(NamedTuple):
     alpha: float
 
 
-class _Atom(NamedTuple):
-    """A constant-acceleration phase from time ``ta`` to ``tb``: the path length ``sa`` and
-    speed ``v0`` at ``ta``, the acceleration; the horizontal piece (a line from (x0, y0) along
-    (tx, ty), or an arc of radius ``rho`` with inward normal (nx, ny)) starting at path length
-    ``s0``; and the altitude blend."""
-
-    ta: float
-    tb: float
-    sa: float
-    v0: float
-    acc: float
-    arc: bool
-    x0: float
-    y0: float
-    tx: float
-    ty: float
-    nx: float
-    ny: float
-    rho: float
-    s0: float
-    s_ref: float
-    d_ref: float
-    slope: float
-    q: float
-
-
-def _atom(ta, tb, sa, v, acc, pc, al: _Blend) -> _Atom:
-    return _Atom(ta, tb, sa, v, acc, pc.arc, pc.x0, pc.y0, pc.tx, pc.ty, pc.nx, pc.ny,
+def _atom(ta, tb, sa, v, acc, pc, al: _Blend) -> Atom:
+    return Atom(ta, tb, sa, v, acc, pc.arc, pc.x0, pc.y0, pc.tx, pc.ty, pc.nx, pc.ny,
                  pc.rho if pc.arc else 1.0, pc.s0, al.s_ref, al.d_ref, al.slope, al.q)
 
 
@@ -269,10 +245,11 @@ class MissionReference:
             atoms.append(_atom(self.t_end, self.t_end, s, 0.0, 0.0, pieces[-1], alt[-1]))
         else:
             s0 = route.st[0]
-            atoms.append(_Atom(self.t_end, self.t_end, 0.0, 0.0, 0.0, False, s0.x, s0.y, 0.0,
+            atoms.append(Atom(self.t_end, self.t_end, 0.0, 0.0, 0.0, False, s0.x, s0.y, 0.0,
                                0.0, 0.0, 0.0, 1.0, 0.0, 0.0, s0.d, 0.0, 0.0))
         self._atoms = atoms
         self._ta = [a.ta for a in atoms]
+        self._rows, self._ta_rows = atoms_table(atoms), np.array(self._ta)
         self._sa = [a.sa for a in atoms]
         self._ivals = ivals
         p, v, _ = self._eval(atoms[0], 0.0)
@@ -448,33 +425,9 @@ class MissionReference:
     # -- evaluation ---------------------------------------------------------------------------
 
     @staticmethod
-    def _eval(a: _Atom, tau: float) -> np.ndarray:
+    def _eval(a: Atom, tau: float) -> np.ndarray:
         """(3, 3) position, velocity, acceleration a time ``tau`` into the atom."""
-        acc, rho, tx, ty, nx, ny = a.acc, a.rho, a.tx, a.ty, a.nx, a.ny
-        x0, y0, q, k = a.x0, a.y0, a.q, a.slope
-        v = a.v0 + acc * tau
-        s = a.sa + tau * (a.v0 + 0.5 * acc * tau)
-        u = s - a.s0
-        if a.arc:
-            phi = u / rho
-            c, sn = math.cos(phi), math.sin(phi)
-            h = math.sin(0.5 * phi)
-            om = 2.0 * h * h
-            px, py = x0 + rho * (sn * tx + om * nx), y0 + rho * (sn * ty + om * ny)
-            cx, cy = c * tx + sn * nx, c * ty + sn * ny          # unit tangent
-            kx, ky = c * nx - sn * tx, c * ny - sn * ty          # unit normal (inward)
-            cen = v * v / rho
-            vx, vy = v * cx, v * cy
-            ax, ay = acc * cx + cen * kx, acc * cy + cen * ky
-        else:
-            px, py = x0 + u * tx, y0 + u * ty
-            vx, vy = v * tx, v * ty
-            ax, ay = acc * tx, acc * ty
-        w = s - a.s_ref
-        slope = k + 2.0 * q * w
-        return np.array(((px, py, a.d_ref + w * (k + q * w)),
-                         (vx, vy, slope * v),
-                         (ax, ay, 2.0 * q * v * v + slope * acc)))
+        return eval_atom(atoms_table([a])[0], tau)
 
     def sample(self, t) -> np.ndarray:
         """(3, 3): the rows position (m), velocity (m/s) and acceleration (m/s^2) in NED at
@@ -483,9 +436,7 @@ class MissionReference:
             dt = t - self.t0
             v = self._v_start
             return np.array((self._p_start + dt * v, v, (0.0, 0.0, 0.0)))
-        i = bisect_right(self._ta, t) - 1
-        a = self._atoms[i]
-        return self._eval(a, (t if t < a.tb else a.tb) - a.ta)
+        return sample_atoms(self._rows, self._ta_rows, t)
 
     def current(self, t) -> int:
         """Seq of the mission item being flown to at time t (the last nav item once done)."""
