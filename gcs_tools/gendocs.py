@@ -151,11 +151,18 @@ def telemetry_md() -> str:
         "(`Telemetry(rates={...})` changes them; 0 turns a topic off).",
         "- Congestion control is DROP on every topic: a slow or stalled subscriber loses "
         "samples and never holds the control loop (a put waits at most "
-        f"{Z.DROP_WAIT_US} us for room in a full queue). `status` is repeated at 1 Hz, so a "
-        "dropped change is mended within a second.",
+        f"{Z.DROP_WAIT_US} us for room in a full queue). `status` is repeated at 1 Hz (and "
+        "once a wall second while simulated time stands still before arming), so a dropped "
+        "change is mended within a second.",
+        "- Samples go to zenoh in bursts: a sample waits at most "
+        f"{Z.RatePublisher.FLUSH_S * 1e3:g} ms of wall time, or until "
+        f"{Z.RatePublisher.FLUSH_N} are waiting, and keeps its order; express topics "
+        "(`status`) go at once, with what waits before them. A lockstep flight publishes "
+        "thousands of samples per wall second, and one wake-up of zenoh's threads (and of "
+        "every subscriber's) per sample slowed the two processes by about a third.",
         "- Records (`airship record OUT`): one JSON object per line, "
-        "`{\"key\": ..., \"rx\": wall time of reception (s since the epoch), \"payload\": "
-        "{...}}`; `gcs_tools.ground.record.load_record(OUT)` gives columns per topic "
+        "`{\"key\": ..., \"rx\": wall time of reception (s since the epoch, within 20 ms), "
+        "\"payload\": {...}}`; `gcs_tools.ground.record.load_record(OUT)` gives columns per topic "
         "(`state`, `sitl/wind`, ...) and field.",
         "",
         "## Autopilot topics",

@@ -52,6 +52,8 @@ class SitlTruth(Z.RatePublisher):
 
         Never raises for a failed topic: it is counted in ``stats``."""
         if self._t_last <= t < self._next_any or self.closed:
+            if self._pending:
+                self.flush_due()
             return
         t0 = time.perf_counter()
         t = float(t)
@@ -63,6 +65,7 @@ class SitlTruth(Z.RatePublisher):
                 self._error(name, exc)
                 continue
             self._send(name, t, fields)
+        self.flush_due()
         self._account(t0)
 
     @staticmethod

@@ -257,6 +257,7 @@ def test_sitl_truth_is_what_the_plant_applies():
     try:
         wait_until(lambda: all(truth.matching().values()), what="the subscriber")
         truth.publish(plant.t, plant)
+        truth.flush()  # one step's truth, now rather than with its burst
         wait_until(lambda: len(got) == len(topics.SITL), 10.0, "the truth samples")
     finally:
         sub.undeclare()
@@ -280,3 +281,40 @@ def test_sitl_truth_is_what_the_plant_applies():
     nu_dot = plant.derivatives()[7:13]
     assert np.allclose(nu_dot - plant.Minv @ model, d["f_lumped"], rtol=1e-9, atol=1e-12)
     assert np.abs(d["uncertainty"]).max() > 1.0
+
+
+def test_samples_go_out_in_bursts_in_order_and_the_status_at_once():
+    """Samples wait for their burst (FLUSH_N of them, or FLUSH_S), keep their order, and the
+    express status topic takes what waits with it; closing sends the rest."""
+    inst = 43
+    ep = Z.endpoints(inst)["sitl"]
+    pub_s, sub_s = Z.open_session(listen=[ep]), Z.open_session(connect=[ep])
+    got = []
+    sub = sub_s.declare_subscriber("airship/5/sitl/**",
+                                   lambda s: got.append(Z.decode(s.payload)["seq"]))
+    sc = get_scenario("I")
+    plant = Plant(V.get_profile("paper-dt"), sc.env, sc.x0)
+    truth = SitlTruth(5, pub_s, rates={"state": 100.0, "wind": 0.0, "disturbance": 0.0,
+                                       "actuators": 0.0})
+    try:
+        wait_until(lambda: truth.matching()["state"], what="the subscriber")
+        n = SitlTruth.FLUSH_N
+        for k in range(n - 1):
+            truth.publish(k * 0.01, plant)
+        assert len(truth._pending) == n - 1  # not yet handed to zenoh
+        truth.publish((n - 1) * 0.01, plant)
+        assert truth._pending == []          # a full burst went out
+        for k in range(n, n + 5):
+            truth.publish(k * 0.01, plant)
+        assert len(truth._pending) == 5
+        tel = Telemetry(sysid=5, session=pub_s)
+        tel.publish(0.0, None, None, {"mode": "HOLD"}, None)
+        assert tel._pending == [] and tel.stats["published"]["status"] == 1
+        tel.close()
+    finally:
+        truth.close()                        # sends what waits
+    wait_until(lambda: len(got) == n + 5, 10.0, "every sample")
+    sub.undeclare()
+    sub_s.close()
+    pub_s.close()
+    assert got == list(range(n + 5))

@@ -103,6 +103,14 @@ def vehicle_keys(sysid: int) -> str:
     return f"airship/{_sysid(sysid)}/**"
 
 
+def queue_subscriber(session, keys: str, capacity: int = 1 << 16):
+    """A subscriber of ``keys`` whose samples wait in a queue of ``capacity`` (the oldest kept,
+    newer ones dropped when it is full) for ``try_recv()`` (a sample or None) from the
+    caller's own thread: a recorder takes them in batches instead of zenoh calling into
+    Python once per sample."""
+    return session.declare_subscriber(keys, zenoh.handlers.FifoChannel(capacity))
+
+
 def topic_of(key: str) -> str:
     """Topic name of a key: ``state`` for the autopilot's, ``sitl/state`` for the SITL's.
 
@@ -294,7 +302,18 @@ class RatePublisher:
     Subclasses set ``TOPICS`` and ``KEY`` (a format with ``sysid`` and ``topic``) and call
     :meth:`_due` then :meth:`_send`. Never blocks on subscribers: every topic is declared with
     congestion control DROP; errors of a put are counted in ``stats``, never raised.
+
+    Samples of non-express topics are handed to zenoh in bursts: kept (encoded, in order) until
+    FLUSH_S of wall time has passed since the first of them or FLUSH_N are waiting, then put
+    one after the other. A lockstep flight publishes thousands of samples per wall second;
+    put one at a time, each wakes zenoh's transmission thread and the subscribers' (which then
+    preempt the two processes' loops), about a third of the pair's speed with one recorder
+    attached. Express topics (``status``) go out at once, after what is waiting. Call
+    :meth:`flush_due` when idle and :meth:`flush` to send everything now; :meth:`close` does.
     """
+
+    FLUSH_S = 0.05  # s of wall time a sample may wait for its burst
+    FLUSH_N = 64    # samples that make a burst
 
     TOPICS: dict = {}
     KEY = AUTOPILOT_KEY
@@ -324,6 +343,9 @@ class RatePublisher:
         self.keys = {name: self.KEY.format(sysid=self.sysid, topic=name) for name in self.TOPICS}
         self._periodic = [n for n in self.TOPICS if self.rates[n] > 0.0]
         self._seq = dict.fromkeys(self.TOPICS, 0)
+        self._express = {name: spec.express for name, spec in self.TOPICS.items()}
+        self._pending: list[tuple[str, bytes]] = []
+        self._flush_at = math.inf
         self._reset_schedule()
         self.closed = False
         self.stats = {"published": dict.fromkeys(self.TOPICS, 0), "errors": 0, "last_error": "",
@@ -356,11 +378,31 @@ class RatePublisher:
         payload["t"], payload["seq"] = t, self._seq[name]  # a passed-through key never wins
         self._seq[name] += 1
         try:
-            self._pubs[name].put(encode(payload))
+            data = encode(payload)
         except Exception as exc:  # noqa: BLE001 - telemetry must never stop the loop
             self._error(name, exc)
             return
-        self.stats["published"][name] += 1
+        if not self._pending:
+            self._flush_at = time.monotonic() + self.FLUSH_S
+        self._pending.append((name, data))
+        if self._express[name] or len(self._pending) >= self.FLUSH_N:
+            self.flush()
+
+    def flush_due(self) -> None:
+        """:meth:`flush` when the oldest waiting sample has waited FLUSH_S."""
+        if self._pending and time.monotonic() >= self._flush_at:
+            self.flush()
+
+    def flush(self) -> None:
+        """Put every waiting sample, in order."""
+        pending, self._pending, self._flush_at = self._pending, [], math.inf
+        for name, data in pending:
+            try:
+                self._pubs[name].put(data)
+            except Exception as exc:  # noqa: BLE001 - telemetry must never stop the loop
+                self._error(name, exc)
+                continue
+            self.stats["published"][name] += 1
 
     def _error(self, where: str, exc: Exception) -> None:
         self.stats["errors"] += 1
@@ -385,6 +427,7 @@ class RatePublisher:
         """Undeclare the publishers; close the session when this object opened it."""
         if self.closed:
             return
+        self.flush()
         self.closed = True
         self._next_any = math.inf
         for p in self._pubs.values():

@@ -286,6 +286,8 @@ class Autopilot:
             if self.gcs is not None:
                 self.gcs.poll()
                 self._publish_status()  # a mode or arming change from the ground, at once
+            if self.telemetry is not None:
+                self.telemetry.flush_due()  # samples waiting for their burst while idle
             self._watch_link(now)
             quiet_since = self.last_packet_wall if self.last_packet_wall is not None else start
             if idle_timeout is not None and now - quiet_since > idle_timeout:

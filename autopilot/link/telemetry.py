@@ -80,6 +80,8 @@ class Telemetry(Z.RatePublisher):
         """
         try:
             if self._t_last <= t < self._next_any and status == self._status_prev:
+                if self._pending:
+                    self.flush_due()
                 return
             if not self.closed:
                 self._publish_due(t, m, log, status, timing)
@@ -122,6 +124,7 @@ class Telemetry(Z.RatePublisher):
                 continue
             if fields is not None:
                 self._send(name, t, fields)
+        self.flush_due()
         self._account(t0)
 
     # -- payload builders (None: inputs not there yet) -----------------------------------------

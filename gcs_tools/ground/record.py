@@ -1,7 +1,8 @@
 """``airship record``: the Zenoh telemetry of a vehicle to a JSON-lines file, and back.
 
 :func:`record` writes every sample of ``airship/<sysid>/**`` (autopilot and SITL truth), one
-``{"key": ..., "rx": wall time, "payload": {...}}`` per line; :func:`load_record` reads it
+``{"key": ..., "rx": wall time, "payload": {...}}`` per line (``rx``: when it was taken from
+the subscriber's queue, within POLL_S of its arrival); :func:`load_record` reads it
 back as columns per topic and field; :func:`flight_arrays` and :class:`RecordedFlight` put it
 in the layout of :meth:`gcs_tools.sim.Flight.arrays`, which ``gcs_tools.studies.plots`` and
 ``gcs_tools.studies.metrics`` read.
@@ -23,6 +24,9 @@ from airship.physics import dynamics as D
 from gcs_tools.ground.subscribe import StopOnSigterm, session
 
 
+POLL_S = 0.02  # s between takes of the samples waiting in the subscriber's queue
+
+
 def record(out_path, instance: int = 0, sysid: int = 1, duration: float | None = None,
            connect=None, config_file: str | None = None, flush_every: float = 0.5,
            quiet: bool = True) -> dict:
@@ -30,12 +34,15 @@ def record(out_path, instance: int = 0, sysid: int = 1, duration: float | None =
     seconds have passed, Ctrl-C or SIGTERM; the file is flushed every ``flush_every`` s and
     closed cleanly. Returns ``{"path", "messages", "topics": {topic: count}, "bad": n}``.
     """
-    queue = collections.deque()
     counts: dict[str, int] = collections.Counter()
     bad = [0]
+    keys: dict[str, tuple[str, str]] = {}  # key expression -> (JSON of it, topic)
 
-    def on_sample(sample):
+    def take(sample):
         key = str(sample.key_expr)
+        if key not in keys:
+            keys[key] = (json.dumps(key), Z.topic_of(key))
+        key_json, topic = keys[key]
         raw = sample.payload.to_bytes()
         try:
             obj = orjson.loads(raw)  # about 3 times json's speed: a flight is 1e4 samples/s
@@ -44,19 +51,17 @@ def record(out_path, instance: int = 0, sysid: int = 1, duration: float | None =
         text = raw.decode("utf-8", "replace")
         if not isinstance(obj, dict):
             bad[0] += 1
-            queue.append(json.dumps({"key": key, "rx": time.time(), "payload": None,
-                                     "raw": text}) + "\n")
-            return
+            return json.dumps({"key": key, "rx": time.time(), "payload": None,
+                               "raw": text}) + "\n"
         if "\n" in text or "\r" in text:
             text = json.dumps(obj, separators=(",", ":"))
-        queue.append('{"key":%s,"rx":%.6f,"payload":%s}\n' % (json.dumps(key), time.time(),
-                                                              text))
-        counts[Z.topic_of(key)] += 1
+        counts[topic] += 1
+        return '{"key":%s,"rx":%.6f,"payload":%s}\n' % (key_json, time.time(), text)
 
     n = 0
     with open(out_path, "w", encoding="utf-8") as f, StopOnSigterm() as stop:
         zs = session(instance, connect, config_file)
-        sub = zs.declare_subscriber(Z.vehicle_keys(sysid), on_sample)
+        sub = Z.queue_subscriber(zs, Z.vehicle_keys(sysid))
         end = math.inf if duration is None else time.monotonic() + duration
         if not quiet:
             print(f"recording {Z.vehicle_keys(sysid)} to {out_path}", file=sys.stderr,
@@ -64,24 +69,30 @@ def record(out_path, instance: int = 0, sysid: int = 1, duration: float | None =
 
         def drain():
             nonlocal n
-            while queue:
-                f.write(queue.popleft())
-                n += 1
-            f.flush()
+            lines = []
+            while (sample := sub.try_recv()) is not None:
+                lines.append(take(sample))
+            f.writelines(lines)
+            n += len(lines)
 
         try:
+            flushed = time.monotonic()
             while not stop.is_set():
-                left = end - time.monotonic()
-                if left <= 0.0:
+                now = time.monotonic()
+                if now >= end:
                     break
-                stop.wait(min(flush_every, left))
+                stop.wait(min(POLL_S, end - now))
                 drain()
+                if now - flushed >= flush_every:
+                    f.flush()
+                    flushed = now
         except KeyboardInterrupt:
             pass
         finally:
+            drain()
             sub.undeclare()
             zs.close()
-            drain()
+            f.flush()
     return {"path": str(out_path), "messages": n, "topics": dict(counts), "bad": bad[0]}
 
 
