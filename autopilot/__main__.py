@@ -192,13 +192,16 @@ def cache_is_cold(kernels) -> bool:
 def warm_up(vehicle: Vehicle) -> None:
     """Load the compiled kernels and the controller's imports before the loop starts: one
     sensor datagram through the HIL link's decoder, one control tick, one answer encoded and
-    the telemetry's tracking error, so that the first exchange with the SITL does not pay for
-    them (0.3-0.9 s from the cache, about 20 s to compile on a first start)."""
+    the telemetry's tracking error, and a mission reference sampled, so that neither the
+    first exchange with the SITL nor the first tick in AUTO pays for them (0.3-0.9 s from the
+    cache, about 20 s to compile on a first start)."""
     from airship.io import hil_wire
+    from airship.mission import geodesy, wpl
     from airship.physics import frames
     from airship.physics import state as S
     from airship.mission.trajectory import Helix
     from autopilot.control.core import AutopilotCore
+    from autopilot.control.reference import MissionReference
 
     x = S.State(p_n=(0.0, 0.0, -20000.0), euler=(0.0, 0.0, 0.0), v_b=(18.0, 0.0, 0.0),
                 w_b=(0.0, 0.0, 0.0)).pack()
@@ -208,6 +211,8 @@ def warm_up(vehicle: Vehicle) -> None:
     core = AutopilotCore(vehicle.profile, vehicle.params, Helix())
     wire.answer(0, core.step(wire.measurement(sensors)), True, False, 10000)
     frames.wrap_angles(core.last.eta - core.last.eta_d)
+    home = geodesy.Home()
+    MissionReference(wpl.helix_mission(home, turns=0.25), home, 0.0, x[S.PN]).sample(1.0)
 
 
 def _serving(gcs: GcsLink, work) -> None:
