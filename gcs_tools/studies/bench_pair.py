@@ -8,8 +8,8 @@
 - ``pair``: ``airship autopilot --reference helix --mode AUTO --arm --telemetry on`` beside
   ``airship sitl --scenario I --disturbance-scale 0.0127``, the console scripts started as the
   README starts them (on a free instance, with a state directory of their own).
-- ``fly``: ``airship fly --scenario I --controller do-bsmc2`` itself: its flight's speed
-  (``metrics.json``) and its set-up.
+- ``fly``: ``airship fly --scenario I --controller do-bsmc2`` itself: its flight's speed as its
+  SITL counts it (as for the pair), the end-to-end figure of ``metrics.json`` and its set-up.
 - ``setup``: the set-up of a flight at protocol speed: every parameter of the DO-BSMC2 set by
   PARAM_SET, the helix as a 39-item waypoint mission, AUTO and arming, timed from the ground.
 - ``first_start``: a clone of the committed HEAD, ``make install`` in it, then the time from
@@ -147,7 +147,10 @@ def fly_flight(workdir: Path, seconds: float) -> dict:
         raise RuntimeError(f"airship fly exited {run.returncode}: {run.stderr[-400:]}")
     m = json.loads((workdir / "metrics.json").read_text())
     two = m["two_process"]
-    return {"realtime_factor": m["realtime_factor"], "flight_wall_s": m["wall_s"],
+    # The SITL's own count, as for the pair; metrics.json's figure also holds the processes'
+    # exit and the ground client's polling of it (about 0.3 s).
+    return {"realtime_factor": two["sitl"]["speedup"],
+            "end_to_end_realtime_factor": m["realtime_factor"], "flight_wall_s": m["wall_s"],
             "wait_armed_s": two["sitl"].get("wait_armed_s"),
             "autopilot_cycle_us_p50": two["autopilot"].get("cycle_us_p50"),
             "total_wall_s": total, "command": cmd}

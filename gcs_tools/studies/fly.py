@@ -202,7 +202,9 @@ def _report(m: dict, figures: list[str], mission_name: str) -> str:
         f"({', '.join(map(str, m['items_reached'][:12]))}"
         f"{' ...' if len(m['items_reached']) > 12 else ''}) |",
         f"| flight wall time | {_fmt(m['wall_s'], 's')} "
-        f"({_fmt(m['realtime_factor'], 'x real time')}) |",
+        f"({_fmt(m['realtime_factor'], 'x real time')}; the SITL's loop alone "
+        f"{_fmt(two['sitl'].get('speedup'), 'x')}) |",
+        f"| SITL start to arming (set-up) | {_fmt(two['sitl'].get('wait_armed_s'), 's')} |",
         f"| whole run, wall time | {_fmt(m['total_wall_s'], 's')} |",
         f"| autopilot control cycle p50 / p99 | "
         f"{_fmt(two['autopilot'].get('cycle_us_p50'), 'us')} / "
