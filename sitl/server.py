@@ -79,10 +79,6 @@ class LinkLost(RuntimeError):
     """The autopilot stopped answering."""
 
 
-def _armed(msg) -> bool:
-    return bool(msg.mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
-
-
 class Server:
     """One plant behind one UDP socket."""
 
