@@ -8,7 +8,7 @@ and EEPROM); ``--wipe`` forgets the stored values and the mission. It boots disa
 
 Before its loop starts it loads the compiled kernels of the control tick and of the HIL link
 from numba's on-disk cache. The first start after an install or an upgrade compiles them
-instead (about 20 s): it says so on stderr and to every ground station, and the ground link
+instead (20-60 s): it says so on stderr and to every ground station, and the ground link
 answers and sends its HEARTBEAT meanwhile. ``airship warm`` (run by ``make install``) compiles
 them ahead.
 """
@@ -34,7 +34,7 @@ from params import table
 PARAMS_FILE = "params.json"
 MISSION_FILE = "mission.json"
 COMPILE_NOTICE = ("compiling flight-control kernels (first start after install or upgrade; "
-                  "about 20 s; run 'airship warm' ahead)")
+                  "20-60 s; run 'airship warm' ahead)")
 
 
 def default_state_dir(instance: int) -> Path:
@@ -194,7 +194,7 @@ def warm_up(vehicle: Vehicle) -> None:
     sensor datagram through the HIL link's decoder, one control tick, one answer encoded and
     the telemetry's tracking error, and a mission reference sampled, so that neither the
     first exchange with the SITL nor the first tick in AUTO pays for them (0.3-0.9 s from the
-    cache, about 20 s to compile on a first start)."""
+    cache, 20-60 s to compile on a first start)."""
     from airship.io import hil_wire
     from airship.mission import geodesy, wpl
     from airship.physics import frames

@@ -182,7 +182,7 @@ def warm_kernels() -> None:
     aerodynamic uncertainty, the wire's rounding, the control tick), the SITL's truth, the
     autopilot process's own warm-up, and one HIL exchange through both ends of
     :mod:`airship.io.hil_wire`. Processes started afterwards load them from the cache in well
-    under a second instead of compiling for 10-20 s each on a fresh checkout, which would
+    under a second instead of compiling for 20-60 s each on a fresh checkout, which would
     stall a SITL and autopilot pair that start together (``airship warm``)."""
     from airship.io import hil_wire
     from autopilot.__main__ import warm_up

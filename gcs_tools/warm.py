@@ -2,8 +2,8 @@
 
 The plant, the HIL framing, the control tick and its blocks are numba kernels cached on disk
 (beside their sources, or under NUMBA_CACHE_DIR). A fresh clone or an upgrade compiles them
-the first time they run, 10-20 s during which a starting autopilot has nothing to fly with;
-``make install`` runs this once, so that every SITL, autopilot and in-process flight
+the first time they run, 20-60 s on 2 cores during which a starting autopilot has nothing to
+fly with; ``make install`` runs this once, so that every SITL, autopilot and in-process flight
 afterwards loads them in well under a second. Run again, it loads them and says so.
 """
 
