@@ -23,8 +23,6 @@ from sitl import environment as E
 from sitl.plant import aero_uncertainty, air_motion, gust_started
 
 
-
-
 def uncertainty_force(plant) -> np.ndarray:
     """The extra hull aerodynamic force (6,) the plant adds now (eq. 67; N, N m, body)."""
     if plant.E[E.E_UNCERTAIN] <= 0.0:

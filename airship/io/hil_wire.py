@@ -345,7 +345,7 @@ def encode_actuator_frame(buf, act, scales, tu, mode, flags, period_us, seq, sys
 @njit(cache=True)
 def decode_actuator_frames(buf, n, act, info, scales, hdr):
     """The HIL_ACTUATOR_CONTROLS frames of ``buf[:n]``, as
-    :func:`~airship.io.mavlink.decode_actuators` gives them, for the last one that answers
+    :func:`~airship.io.mavlink.decode_actuators` gives them, for the first one that answers
     ``info[0]`` (time_usec): ``act`` (7,) physical, ``info[1]`` its period (us, channel 15, 0
     for none), ``info[2]`` its mode bits. Returns the number of frames (ids in ``hdr``) and
     sets ``info[3]`` to the answers to other times before it (stale), or -1 when the datagram
@@ -481,10 +481,7 @@ class ActuatorLink(_Link):
     def answer(self, tu: int, cmd, lockstep: bool, armed: bool, period_us: int) -> bytes:
         """HIL_ACTUATOR_CONTROLS answering ``tu`` (see
         :func:`~airship.io.mavlink.encode_actuators`, whose errors it raises)."""
-        mode = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mav.MAV_MODE_FLAG_HIL_ENABLED
-        if armed:
-            mode |= mav.MAV_MODE_FLAG_SAFETY_ARMED
-        flags = mav.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP if lockstep else 0
+        mode, flags = mav.actuator_mode_flags(lockstep, armed)
         c = self.codec
         a = np.asarray(cmd, dtype=np.float64)
         n = 0

@@ -37,7 +37,7 @@ from numba import njit
 from pymavlink.dialects.v20 import ardupilotmega as dialect
 
 from airship.physics import frames
-from airship.mission.geodesy import HOME_ORIGIN, Home, global_from_ned
+from airship.mission.geodesy import HOME_ORIGIN, Home, global_from_ned, round_within
 from airship.physics import state as S
 from airship.physics.constants import DEG
 from airship.physics.state import Measurement
@@ -360,15 +360,13 @@ def _measurement(time_usec: int, v) -> Measurement:
 @njit(cache=True)
 def state_fields(north, east, down, q, vx_b, vy_b, vz_b, airspeed, lat0, lon0, alt0):
     """HIL_STATE_QUATERNION's integer fields of a sensor sample (float64 values): (lat, lon,
-    alt, vx, vy, vz, airspeed) in degE7, mm and cm/s, each clipped to its type (the clip
-    before the rounding gives what rounding then clipping would, the bounds being whole)."""
+    alt, vx, vy, vz, airspeed) in degE7, mm and cm/s, each clipped to its type."""
     lat, lon, alt = global_from_ned(north, east, down, lat0, lon0, alt0)
     v = frames.to_ned(frames.rotation(q), (vx_b, vy_b, vz_b))
-    vx = round(min(float(_INT16_MAX), max(-_INT16_MAX - 1.0, v[0] * 100.0)))
-    vy = round(min(float(_INT16_MAX), max(-_INT16_MAX - 1.0, v[1] * 100.0)))
-    vz = round(min(float(_INT16_MAX), max(-_INT16_MAX - 1.0, v[2] * 100.0)))
-    tas = round(min(float(_UINT16_MAX), max(0.0, airspeed * 100.0)))
-    return lat, lon, alt, vx, vy, vz, tas
+    lo, hi = -_INT16_MAX - 1.0, float(_INT16_MAX)
+    return (lat, lon, alt, round_within(v[0] * 100.0, lo, hi),
+            round_within(v[1] * 100.0, lo, hi), round_within(v[2] * 100.0, lo, hi),
+            round_within(airspeed * 100.0, 0.0, float(_UINT16_MAX)))
 
 
 def encode_sensors(time_usec: int, p_n, q, v_b, w_b, airspeed: float, alpha: float,
@@ -527,6 +525,15 @@ lockstep the SITL integrates that long, holding the command, before it sends the
 (0: every plant step)."""
 
 
+def actuator_mode_flags(lockstep: bool, armed: bool) -> tuple[int, int]:
+    """HIL_ACTUATOR_CONTROLS' ``mode`` (CUSTOM_MODE_ENABLED | HIL_ENABLED, | SAFETY_ARMED when
+    ``armed``) and ``flags`` (HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP when ``lockstep``)."""
+    mode = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MAV_MODE_FLAG_HIL_ENABLED
+    if armed:
+        mode |= MAV_MODE_FLAG_SAFETY_ARMED
+    return mode, (HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP if lockstep else 0)
+
+
 def encode_actuators(time_usec: int, act, profile: VehicleProfile, lockstep: bool = True,
                      armed: bool = True, period_us: int = 0):
     """HIL_ACTUATOR_CONTROLS for the physical command ``act`` (7,) answering ``time_usec``.
@@ -538,10 +545,7 @@ def encode_actuators(time_usec: int, act, profile: VehicleProfile, lockstep: boo
     """
     tu = _check_usec(time_usec)
     u = _normalised(act, _scales(profile))
-    mode = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MAV_MODE_FLAG_HIL_ENABLED
-    if armed:
-        mode |= MAV_MODE_FLAG_SAFETY_ARMED
-    flags = HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP if lockstep else 0
+    mode, flags = actuator_mode_flags(lockstep, armed)
     if not (isinstance(period_us, int) and 0 <= period_us < 2**24):
         raise ValueError(f"period_us must be an integer in [0, 2^24), got {period_us!r}")
     controls = u + [0.0] * (N_CONTROLS - N_ACT)

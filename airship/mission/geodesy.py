@@ -41,18 +41,23 @@ def clip_int(x, lo: int, hi: int) -> int:
 
 
 @njit(cache=True)
-def global_from_ned(north, east, down, lat0_deg, lon0_deg, alt0_m):
-    """Compiled core of :func:`global_from_local`: (lat degE7, lon degE7, alt mm) as ints.
+def round_within(x, lo, hi):
+    """``x`` rounded (half to even, as Python's ``round``) into [lo, hi], compiled. The bounds
+    are whole numbers, so clipping first gives what rounding then clipping would, without an
+    integer overflow for a huge ``x``."""
+    return round(min(hi, max(lo, x)))
 
-    The altitude is clipped to int32 before rounding, which gives what rounding then clipping
-    gives (the bounds are whole numbers) without an overflow inside compiled code.
-    """
+
+@njit(cache=True)
+def global_from_ned(north, east, down, lat0_deg, lon0_deg, alt0_m):
+    """Compiled core of :func:`global_from_local`: (lat degE7, lon degE7, alt mm) as ints,
+    the altitude clipped to int32."""
     lat = lat0_deg + north / EARTH_RADIUS_M / DEG
     lon = lon0_deg + east / (EARTH_RADIUS_M * math.cos(lat0_deg * DEG)) / DEG
     lat = min(90.0, max(-90.0, lat))
     lon = (lon + 180.0) % 360.0 - 180.0
-    alt = min(float(INT32_MAX), max(float(INT32_MIN), (alt0_m - down) * 1e3))
-    return round(lat * 1e7), round(lon * 1e7), round(alt)
+    alt = round_within((alt0_m - down) * 1e3, float(INT32_MIN), float(INT32_MAX))
+    return round(lat * 1e7), round(lon * 1e7), alt
 
 
 def global_from_local(p_n, home: Home = HOME_ORIGIN) -> tuple[int, int, int]:
