@@ -1,9 +1,10 @@
 """What the plant meets and the controller does not know (docs/spec/scenarios.md §6).
 
 - the constant disturbance f of paper eq. (62), added to nu_dot, times a disturbance scale s;
-- the aerodynamic uncertainty of paper eq. (67), on the plant's hull aerodynamics only;
-- the 1-cosine gust of paper eqs. (68)-(69): north, east and down legs in turn, driven by the
-  distance flown through the air since the gust start;
+- the aerodynamic uncertainty of paper eq. (67), on the plant's hull aerodynamics only, its
+  factors as fields (the paper's by default) so that campaigns can draw them;
+- the 1-cosine gust of paper eqs. (68)-(69): along its heading (north by default), then across
+  it (east), then down, driven by the distance flown through the air since the gust start;
 - an optional seeded turbulence field, a sum of sinusoids with a Dryden spectrum;
 - an optional steady wind.
 
@@ -25,9 +26,16 @@ PAPER_DISTURBANCE = (0.4, -0.5, 0.4, 0.05, 0.1, 0.1)
 GUST_H_REF = 106.68
 """Reference gust gradient distance of eq. (69), m."""
 
+PAPER_AERO_DELTA = (0.3, 0.3, -0.3)
+"""Eq. (67): the factors on the hull's X and Y, Z, and L, M, N are 1 + delta + slope alpha;
+these are the deltas (1.3, 1.3 and 0.7 less the nominal 1)."""
+PAPER_AERO_SLOPE = (0.5, -0.5, -0.5)
+"""Eq. (67): the factors' slopes in the angle of attack alpha (per rad)."""
+
 (E_F0, E_F1, E_F2, E_F3, E_F4, E_F5, E_UNCERTAIN, E_GUST_ON, E_GUST_T0, E_GUST_H, E_GUST_UDS,
- E_WIND_N, E_WIND_E, E_WIND_D) = range(14)
-N_ENV = 14
+ E_WIND_N, E_WIND_E, E_WIND_D, E_GUST_COS, E_GUST_SIN, E_AERO_DXY, E_AERO_DZ, E_AERO_DM,
+ E_AERO_SXY, E_AERO_SZ, E_AERO_SM) = range(22)
+N_ENV = 22
 
 
 @dataclass(frozen=True)
@@ -35,13 +43,15 @@ class Gust:
     """1-cosine gust, paper eqs. (68)-(69).
 
     ``u_ref`` is taken as true airspeed (docs/spec/scenarios.md §6.3); ``start`` in s of
-    simulated time.
+    simulated time. ``heading`` (rad from north, clockwise) turns the two horizontal legs: the
+    first blows along it, the second across it (90 deg to the right); the third is down.
     """
 
     start: float = 200.0
     h: float = GUST_H_REF
     u_ref: float = 6.3
     f_w: float = 1.0
+    heading: float = 0.0
 
     @property
     def u_ds(self) -> float:
@@ -53,6 +63,9 @@ class Gust:
             raise ValueError(f"gust H must be a positive distance, got {self.h!r}")
         if not (self.start >= 0.0 and math.isfinite(self.start)):
             raise ValueError(f"gust start must be a time >= 0, got {self.start!r}")
+        if not (math.isfinite(self.u_ref) and math.isfinite(self.f_w)
+                and math.isfinite(self.heading)):
+            raise ValueError("gust u_ref, f_w and heading must be finite numbers")
 
 
 @dataclass(frozen=True)
@@ -99,7 +112,13 @@ class Turbulence:
 
 @dataclass(frozen=True)
 class Environment:
-    """Disturbance, uncertainty and wind of one flight."""
+    """Disturbance, uncertainty and wind of one flight.
+
+    ``disturbance_azimuth`` (rad) turns the constant disturbance about the body z axis: its
+    (u, v) and (p, q) components rotate together, so the same push comes from another side
+    (0: as given). ``aero_delta`` and ``aero_slope`` are eq. (67)'s factors when
+    ``uncertainty`` is on (X and Y, Z, and L, M, N: 1 + delta + slope alpha).
+    """
 
     disturbance: tuple[float, ...] = (0.0,) * 6
     disturbance_scale: float = 1.0
@@ -107,6 +126,9 @@ class Environment:
     gust: Gust | None = None
     turbulence: Turbulence | None = None
     wind_n: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    disturbance_azimuth: float = 0.0
+    aero_delta: tuple[float, float, float] = PAPER_AERO_DELTA
+    aero_slope: tuple[float, float, float] = PAPER_AERO_SLOPE
 
     def __post_init__(self):
         if len(self.disturbance) != 6:
@@ -115,11 +137,21 @@ class Environment:
             raise ValueError(
                 f"disturbance scale must be a finite number >= 0, got {self.disturbance_scale!r}"
             )
+        if len(self.aero_delta) != 3 or len(self.aero_slope) != 3:
+            raise ValueError("aero_delta and aero_slope have 3 components (X and Y, Z, moments)")
+        if not all(math.isfinite(v) for v in (self.disturbance_azimuth, *self.aero_delta,
+                                                *self.aero_slope)):
+            raise ValueError("disturbance azimuth and eq. (67) factors must be finite numbers")
 
     @property
     def scaled_disturbance(self) -> np.ndarray:
-        """s f, the disturbance added to nu_dot (m/s^2, rad/s^2)."""
-        return self.disturbance_scale * np.asarray(self.disturbance, dtype=float)
+        """s f, the disturbance added to nu_dot (m/s^2, rad/s^2), turned by its azimuth."""
+        f = self.disturbance_scale * np.asarray(self.disturbance, dtype=float)
+        if self.disturbance_azimuth != 0.0:
+            c, s = math.cos(self.disturbance_azimuth), math.sin(self.disturbance_azimuth)
+            for i in (0, 3):
+                f[i], f[i + 1] = c * f[i] - s * f[i + 1], s * f[i] + c * f[i + 1]
+        return f
 
     def pack(self) -> tuple[np.ndarray, np.ndarray]:
         """``(E, turb)`` for the compiled plant."""
@@ -131,6 +163,10 @@ class Environment:
             e[E_GUST_T0] = self.gust.start
             e[E_GUST_H] = self.gust.h
             e[E_GUST_UDS] = self.gust.u_ds
+            e[E_GUST_COS] = math.cos(self.gust.heading)
+            e[E_GUST_SIN] = math.sin(self.gust.heading)
+        e[E_AERO_DXY:E_AERO_DM + 1] = self.aero_delta
+        e[E_AERO_SXY:E_AERO_SM + 1] = self.aero_slope
         e[E_WIND_N:E_WIND_D + 1] = self.wind_n
         turb = self.turbulence.modes() if self.turbulence is not None else np.zeros((0, 4))
         return e, np.ascontiguousarray(turb, dtype=np.float64)
@@ -151,7 +187,9 @@ def wind(x_air, E, turb, t, gust_on):
 
     Returns ``(v_w, dv_w_dx, dv_w_dt)`` as 3-tuples: the wind (m/s), its gradient along the
     air distance (1/s, the gust) and its explicit time derivative (m/s^2, the turbulence); the
-    wind's acceleration is dv_w_dx * d(x_air)/dt + dv_w_dt.
+    wind's acceleration is dv_w_dx * d(x_air)/dt + dv_w_dt. The gust's horizontal legs
+    blow along (c, s) = (cos, sin) of its heading and across it, (-s, c); at heading 0 the
+    products by 1 and 0 leave north and east as they were.
     """
     vn, ve, vd = E[E_WIND_N], E[E_WIND_E], E[E_WIND_D]
     gn = ge = gd = 0.0
@@ -160,10 +198,11 @@ def wind(x_air, E, turb, t, gust_on):
         leg = int(x_air // (2.0 * h))
         if 0 <= leg < 3:
             g, dg = gust_profile(x_air - 2.0 * h * leg, h, E[E_GUST_UDS])
+            c, s = E[E_GUST_COS], E[E_GUST_SIN]
             if leg == 0:
-                vn, gn = vn + g, dg
+                vn, ve, gn, ge = vn + g * c, ve + g * s, dg * c, dg * s
             elif leg == 1:
-                ve, ge = ve + g, dg
+                vn, ve, gn, ge = vn - g * s, ve + g * c, -dg * s, dg * c
             else:
                 vd, gd = vd + g, dg
     tn = te = td = 0.0

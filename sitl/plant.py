@@ -45,11 +45,14 @@ def air_motion(t, x, r, env, turb, gust_on):
 
 
 @njit(cache=True)
-def aero_uncertainty(fa, alpha):
+def aero_uncertainty(fa, alpha, env):
     """Paper eq. (67): what the uncertain hull aerodynamics add to the model's ``fa`` (6-tuple,
-    N and N m) at angle of attack ``alpha`` (rad): factors 1.3 + 0.5 alpha on X and Y,
-    1.3 - 0.5 alpha on Z, 0.7 - 0.5 alpha on L, M, N, less the nominal 1."""
-    kxy, kz, kmom = 0.3 + 0.5 * alpha, 0.3 - 0.5 * alpha, -0.3 - 0.5 * alpha
+    N and N m) at angle of attack ``alpha`` (rad): the factors, less the nominal 1, are
+    delta + slope alpha from ``env`` (the paper's: 1.3 + 0.5 alpha on X and Y,
+    1.3 - 0.5 alpha on Z, 0.7 - 0.5 alpha on L, M, N)."""
+    kxy = env[E.E_AERO_DXY] + env[E.E_AERO_SXY] * alpha
+    kz = env[E.E_AERO_DZ] + env[E.E_AERO_SZ] * alpha
+    kmom = env[E.E_AERO_DM] + env[E.E_AERO_SM] * alpha
     return (kxy * fa[0], kxy * fa[1], kz * fa[2], kmom * fa[3], kmom * fa[4], kmom * fa[5])
 
 
@@ -67,7 +70,7 @@ def derivatives_into(out, t, x, act, P, Minv, env, turb, gust_on):
     force, fa, _, alpha = D.body_forces(x, act, vw, aw, P)
     f0, f1, f2, f3, f4, f5 = force
     if env[E.E_UNCERTAIN] > 0.0:
-        u = aero_uncertainty(fa, alpha)
+        u = aero_uncertainty(fa, alpha, env)
         f0 += u[0]
         f1 += u[1]
         f2 += u[2]

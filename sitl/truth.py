@@ -31,7 +31,7 @@ def uncertainty_force(plant) -> np.ndarray:
     r = frames.rotation(x[S.QUAT])
     vw, aw, _ = air_motion(t, x, r, plant.E, plant.turb, gust_started(t, plant.E))
     _, fa, _, alpha = D.body_forces(x, plant.act, vw, aw, plant.P)
-    return np.array(aero_uncertainty(fa, alpha))
+    return np.array(aero_uncertainty(fa, alpha, plant.E))
 
 
 class SitlTruth(Z.RatePublisher):

@@ -356,6 +356,35 @@ def test_disturbance_and_uncertainty_reach_the_plant():
                                rtol=1e-9, atol=1e-6)
 
 
+def test_the_drawn_environment_factors_reach_the_plant():
+    """A campaign's draws: eq. (67)'s factors, the disturbance's azimuth, the gust's heading."""
+    from dataclasses import replace
+
+    sc2 = get_scenario("II", disturbance_scale=0.0)
+    base = Plant(V.PAPER_DT, get_scenario("nominal").env, sc2.x0).derivatives()
+    # factors of exactly 1 (deltas and slopes 0): the uncertain hull is the model's
+    flat = replace(sc2.env, aero_delta=(0.0, 0.0, 0.0), aero_slope=(0.0, 0.0, 0.0))
+    np.testing.assert_array_equal(Plant(V.PAPER_DT, flat, sc2.x0).derivatives(), base)
+    p = Plant(V.PAPER_DT, replace(sc2.env, aero_delta=(0.5, 0.3, -0.3)), sc2.x0)
+    _, fa, _, _ = D.body_forces(p.x, p.act, np.zeros(3), np.zeros(3), p.P)
+    assert (p.M @ (p.derivatives()[S.NU] - base[S.NU]))[0] == pytest.approx(0.5 * fa[0])
+    # the constant disturbance turned by 90 deg about body z: u takes -v, v takes u
+    f = replace(get_scenario("I", disturbance_scale=1.0).env,
+                disturbance_azimuth=math.pi / 2).scaled_disturbance
+    d = E.PAPER_DISTURBANCE
+    np.testing.assert_allclose(f, [-d[1], d[0], d[2], -d[4], d[3], d[5]], atol=1e-15)
+    # the gust's heading turns its two horizontal legs; the third stays down
+    h = 100.0
+    e0, t0 = Environment(gust=Gust(start=0.0, h=h)).pack()
+    e9, t9 = Environment(gust=Gust(start=0.0, h=h, heading=math.pi / 2)).pack()
+    for x_air in (0.5 * h, 2.5 * h, 4.5 * h):
+        v0, g0, _ = wind_at(x_air, e0, t0)
+        v9, g9, _ = wind_at(x_air, e9, t9)
+        np.testing.assert_allclose(v9, [-v0[1], v0[0], v0[2]], atol=1e-12)
+        np.testing.assert_allclose(g9, [-g0[1], g0[0], g0[2]], atol=1e-12)
+    assert wind_at(0.5 * h, e9, t9)[0][1] == pytest.approx(Gust(h=h).u_ds * 0.5)
+
+
 def test_bad_environment_and_plant_arguments_are_refused():
     with pytest.raises(ValueError, match="disturbance scale"):
         get_scenario("I", disturbance_scale=-1.0)

@@ -11,7 +11,7 @@ AXES_ATT = ("roll", "pitch", "yaw")
 AXES_DIST = ("u", "v", "w", "p", "q", "r")
 
 
-def _plt():
+def pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
@@ -28,7 +28,7 @@ def _grid(plt, rows, title):
 
 def write_figures(flights: list, out_dir: str, title: str) -> list[str]:
     """One PNG per figure; returns their file names."""
-    plt = _plt()
+    plt = pyplot()
     os.makedirs(out_dir, exist_ok=True)
     arrays = [(f.controller, f.arrays()) for f in flights]
     written = []
