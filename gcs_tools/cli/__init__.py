@@ -5,6 +5,7 @@ scenario's disturbance), ``compare`` (controllers through a scenario, in process
 ``autopilot`` (the two processes), ``param``, ``arm``, ``disarm``, ``mode`` and ``mission``
 (a running autopilot over MAVLink; ``mission helix`` writes the paper's helix as a file),
 ``monitor`` and ``record`` (Zenoh telemetry),
+``campaign`` (many randomised flights on Dask, with paired statistics),
 ``demo`` (the main job of ``make demo``), ``bench`` (``make bench``), ``warm`` (the compiled
 kernels into numba's cache, run by ``make install``).
 Bad arguments exit with code 2 and a message that names what is wrong.
@@ -19,6 +20,7 @@ import sys
 
 from airship.physics import vehicle as V
 from airship.physics.constants import DEG
+from gcs_tools.cli import campaign as campaign_cli
 from gcs_tools.cli import mission as mission_cli
 from gcs_tools.cli import vehicle as vehicle_cli
 from gcs_tools.cli import telemetry as telemetry_cli
@@ -131,6 +133,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=integer("seed", 0), default=None,
                    help="add seeded turbulence with this seed")
     p.add_argument("--out", default="out/fly", help="output folder (default out/fly)")
+
+    campaign_cli.add_parser(sub)
 
     p = sub.add_parser("demo", help="the main job of `make demo`")
     p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")

@@ -1,0 +1,130 @@
+"""Flying a campaign's missing runs on Dask distributed.
+
+By default an embedded local cluster of worker processes on this machine, bound to loopback
+(one flight at a time per worker: the flights are single-threaded compiled code); with
+``scheduler`` the address of a running Dask scheduler (``dask scheduler`` and ``dask worker``
+processes on other machines, or dask-jobqueue on a batch system). Each worker loads the
+harness's compiled kernels once, when it joins (:class:`WarmKernels`). A task's key names its
+campaign and run, so Dask never holds a run twice; the rows come back to this process, which
+alone writes them (:class:`gcs_tools.campaign.store.Store`). A worker lost mid-flight costs only
+its run, which the scheduler gives to another worker; a run whose workers keep dying comes back
+as a row with that error.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+import time
+from contextlib import contextmanager
+
+from distributed import Client, LocalCluster, WorkerPlugin, as_completed
+
+from gcs_tools.campaign import runs as R
+from gcs_tools.campaign.spec import CampaignSpec
+from gcs_tools.campaign.store import Store
+
+PROGRESS_EVERY_S = 5.0
+"""s between progress lines when the output is not a terminal."""
+
+
+class WarmKernels(WorkerPlugin):
+    """Loads the flight kernels into a worker as it joins, before its first run."""
+
+    name = "airship-warm-kernels"
+
+    def setup(self, worker):
+        R.warm()
+
+
+class Progress:
+    """Runs done, failures, rate and ETA: a bar on a terminal, else a line every few seconds."""
+
+    def __init__(self, total: int, stream=None):
+        self.total, self.done, self.failed = total, 0, 0
+        self.stream = stream or sys.stderr
+        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.t0 = self._last = time.monotonic()
+
+    def line(self) -> str:
+        el = time.monotonic() - self.t0
+        rate = self.done / el if el > 0 else 0.0
+        eta = (self.total - self.done) / rate if rate > 0 else float("nan")
+        eta_s = "-" if eta != eta else f"{int(eta // 60)}:{int(eta % 60):02d}"
+        return (f"{self.done}/{self.total} runs, {self.failed} failed, "
+                f"{rate * 60:.0f} runs/min, elapsed {int(el // 60)}:{int(el % 60):02d}, "
+                f"ETA {eta_s}")
+
+    def update(self, failed: bool) -> None:
+        self.done += 1
+        self.failed += bool(failed)
+        now = time.monotonic()
+        if self.tty:
+            n = 24 * self.done // max(self.total, 1)
+            print(f"\r[{'#' * n:<24}] {self.line()}", end="", file=self.stream, flush=True)
+        elif now - self._last >= PROGRESS_EVERY_S or self.done == self.total:
+            print(f"campaign: {self.line()}", file=self.stream, flush=True)
+            self._last = now
+
+    def close(self) -> None:
+        if self.tty:
+            print(file=self.stream, flush=True)
+
+
+@contextmanager
+def client_for(workers: int | None, scheduler: str | None):
+    """A Dask client: of the running scheduler ``scheduler``, else of an embedded cluster of
+    ``workers`` processes (default: the core count) on loopback."""
+    if scheduler:
+        with Client(scheduler, timeout="20s") as client:
+            yield client
+        return
+    n = workers or os.cpu_count() or 1
+    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR) as cluster, \
+            Client(cluster) as client:
+        yield client
+
+
+def _error_row(spec: CampaignSpec, run, exc) -> dict:
+    row = R.base_row(spec, run)
+    try:
+        row.update(spec.draws(run.index))
+    except ValueError:
+        pass
+    row["error"] = f"{type(exc).__name__}: {exc}"
+    return row
+
+
+def fly_missing(spec: CampaignSpec, store: Store, workers: int | None = None,
+                scheduler: str | None = None, stream=None) -> dict:
+    """Fly the runs of ``spec`` that ``store`` lacks; rows go to ``store`` as they come.
+
+    A KeyboardInterrupt leaves the rows so far written; it propagates after the flush.
+    """
+    todo = [r for r in spec.all_runs() if r.run_id not in store.done]
+    t0 = time.perf_counter()
+    if not todo:
+        return {"flown": 0, "failed": 0, "wall_s": 0.0}
+    progress = Progress(len(todo), stream)
+    try:
+        with client_for(workers, scheduler) as client:
+            client.register_plugin(WarmKernels())
+            by_key = {f"airship-run-{spec.digest}-{r.run_id}": r for r in todo}
+            futures = client.map(R.fly_run, [spec] * len(todo), todo, key=list(by_key),
+                                 pure=False)
+            for fut in as_completed(futures):
+                run = by_key[fut.key]
+                if fut.status == "finished":
+                    row = fut.result()
+                else:
+                    row = _error_row(spec, run, fut.exception())
+                store.add(row)
+                progress.update(bool(row["error"]))
+                fut.release()
+    finally:
+        store.flush()
+        progress.close()
+    return {"flown": progress.done, "failed": progress.failed,
+            "wall_s": time.perf_counter() - t0}
