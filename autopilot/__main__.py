@@ -4,7 +4,10 @@ Talks HIL to the SITL (docs/sitl-interface.md), MAVLink to ground stations on UD
 10 per instance) and publishes telemetry over Zenoh (docs/telemetry.md). Parameters start at
 the table's defaults, overlaid by the ready set ``--controller`` (or ``--defaults FILE``), then
 by the values stored by earlier PARAM_SETs in ``--state-dir`` (as ArduPilot's defaults file
-and EEPROM); ``--wipe`` forgets the stored values and the mission. It boots disarmed in HOLD.
+and EEPROM); ``--wipe`` forgets the stored values and the mission. A stored file that is damaged
+or of the wrong layout is never used: the previous version is, else the defaults (no
+mission), and the autopilot says which and why on stderr and to the ground stations. It boots
+disarmed in HOLD.
 
 Before its loop starts it loads the compiled kernels of the control tick and of the HIL link
 from numba's on-disk cache. The first start after an install or an upgrade compiles them
@@ -23,6 +26,7 @@ import sys
 import threading
 from pathlib import Path
 
+from airship.argtypes import bounded
 from airship.io import mavlink as mav
 from airship.physics import vehicle as V
 from autopilot.link import store
@@ -42,23 +46,33 @@ def default_state_dir(instance: int) -> Path:
     return Path(base) / "airship" / f"instance-{instance}"
 
 
+MAX_PORT = 65535
+MAX_INSTANCE = (MAX_PORT - max(mav.SITL_PORT, mav.AUTOPILOT_PORT, GCS_PORT, GCS_LISTEN_PORT)) // 10
+"""The largest --instance whose every port (base + 10 N) stays a port; the ground link's are
+the highest (Zenoh's, 7447 and 7448 plus 10 N, are below them)."""
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m autopilot", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
+    port = bounded("port", 1, MAX_PORT, integer=True)
     ap.add_argument("--vehicle", choices=list(V.PROFILES), default="paper-dt")
     ap.add_argument("--controller", default="do-bsmc2", help="ready parameter set (defaults)")
     ap.add_argument("--defaults", default=None, help="a NAME VALUE file of defaults instead")
     ap.add_argument("--reference", choices=REFERENCES, default="mission",
                     help="what AUTO flies: the uploaded mission, or the paper's helix (eq. 66)")
-    ap.add_argument("--instance", type=int, default=0, help="moves every port by 10 N")
-    ap.add_argument("--sitl-port", type=int, default=None)
-    ap.add_argument("--hil-port", type=int, default=None)
-    ap.add_argument("--gcs-port", type=int, default=None,
+    ap.add_argument("--instance", type=bounded("instance", 0, MAX_INSTANCE, integer=True),
+                    default=0, help=f"moves every port by 10 N (N in 0..{MAX_INSTANCE})")
+    ap.add_argument("--sitl-port", type=port, default=None)
+    ap.add_argument("--hil-port", type=port, default=None)
+    ap.add_argument("--gcs-port", type=port, default=None,
                     help="where the ground-station link sends (default 14550 + 10 N)")
-    ap.add_argument("--gcs-listen-port", type=int, default=None,
-                    help="where it listens for stations (default 14555 + 10 N)")
-    ap.add_argument("--idle-timeout", type=float, default=None,
-                    help="exit when the SITL has been quiet this long (default: never)")
+    ap.add_argument("--gcs-listen-port", type=bounded("port", 0, MAX_PORT, integer=True),
+                    default=None, help="where it listens for stations (default 14555 + 10 N; "
+                                       "0: a free port)")
+    ap.add_argument("--idle-timeout", type=bounded("idle timeout", 0.0, 1e6, open_low=True),
+                    default=None, help="exit when the SITL has been quiet this long, s "
+                                       "(default: never)")
     ap.add_argument("--state-dir", default=None,
                     help="stored parameters and mission (default ~/.local/state/airship/...)")
     ap.add_argument("--wipe", action="store_true", help="forget stored parameters and mission")
@@ -66,30 +80,37 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--mode", default=None, help="start in this mode (MANUAL, HOLD, AUTO)")
     ap.add_argument("--realtime", action="store_true",
                     help="run the control task on the monotonic clock, not the SITL's packets")
-    ap.add_argument("--speedup", type=float, default=1.0, help="real-time mode's speed-up")
+    ap.add_argument("--speedup", type=bounded("speedup", 0.0, 1e4, open_low=True,
+                                               open_high=True),
+                    default=1.0, help="real-time mode's speed-up")
     ap.add_argument("--telemetry", choices=("on", "off"), default="on", help="Zenoh fan-out")
     ap.add_argument("--zenoh-config", default=None, help="a Zenoh json5 config file")
     return ap
 
 
+def _start_params(ap, args) -> dict:
+    """The defaults and the ready set (or the --defaults file); bad ones exit 2 via ``ap``."""
+    if not args.defaults:
+        try:
+            return table.load_set(args.controller)
+        except ValueError as exc:
+            ap.error(str(exc))
+    try:
+        with open(args.defaults, encoding="utf-8") as f:
+            return table.validated(table.parse_parm(f.read()))
+    except OSError as exc:
+        ap.error(f"cannot read defaults file {args.defaults}: {exc.strerror}")
+    except UnicodeDecodeError as exc:
+        ap.error(f"defaults file {args.defaults}: not a text file (byte {exc.start} is not "
+                 "UTF-8)")
+    except ValueError as exc:
+        ap.error(f"defaults file {args.defaults}: {exc}")
+
+
 def main(argv=None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
-    if args.instance < 0:
-        ap.error(f"instance must be >= 0, got {args.instance}")
-    if not (args.speedup > 0.0 and args.speedup < 1e4):
-        ap.error(f"speedup must be in (0, 10000), got {args.speedup}")
-    if args.idle_timeout is not None and not args.idle_timeout > 0.0:
-        ap.error(f"idle timeout must be > 0, got {args.idle_timeout}")
-    try:
-        if args.defaults:
-            start = table.validated(table.parse_parm(Path(args.defaults).read_text()))
-        else:
-            start = table.load_set(args.controller)
-    except OSError as exc:
-        ap.error(f"cannot read defaults file {args.defaults}: {exc.strerror}")
-    except ValueError as exc:
-        ap.error(str(exc))
+    start = _start_params(ap, args)
     mode = None
     if args.mode is not None:
         try:
@@ -121,11 +142,14 @@ def main(argv=None) -> int:
             return 2
         say.said += out.said
     sitl_port, hil_port = mav.hil_ports(args.instance)
+    sitl_port = sitl_port if args.sitl_port is None else args.sitl_port
+    hil_port = hil_port if args.hil_port is None else args.hil_port
     listen = (GCS_LISTEN_PORT + 10 * args.instance if args.gcs_listen_port is None
               else args.gcs_listen_port)
+    send = GCS_PORT + 10 * args.instance if args.gcs_port is None else args.gcs_port
     try:
-        gcs = GcsLink(vehicle, args.gcs_port or GCS_PORT + 10 * args.instance, listen,
-                      on_param_change=params.save, missions=missions, notes=notes)
+        gcs = GcsLink(vehicle, send, listen, on_param_change=params.save, missions=missions,
+                      notes=notes)
     except OSError as exc:
         print(f"autopilot: cannot bind UDP port {listen}: {exc.strerror}", file=sys.stderr)
         return 2
@@ -135,11 +159,10 @@ def main(argv=None) -> int:
         print(f"autopilot: telemetry: {exc}", file=sys.stderr)
         return 2
     try:
-        loop = Autopilot(vehicle, gcs, args.hil_port or hil_port, args.sitl_port or sitl_port,
-                         telemetry=telemetry, realtime=args.realtime, speedup=args.speedup)
+        loop = Autopilot(vehicle, gcs, hil_port, sitl_port, telemetry=telemetry,
+                         realtime=args.realtime, speedup=args.speedup)
     except OSError as exc:
-        print(f"autopilot: cannot bind UDP port {args.hil_port or hil_port}: {exc.strerror}",
-              file=sys.stderr)
+        print(f"autopilot: cannot bind UDP port {hil_port}: {exc.strerror}", file=sys.stderr)
         return 2
     gcs.poll()  # the first HEARTBEAT, before what the vehicle has to say
     say.to(gcs)
@@ -256,12 +279,20 @@ class _Announcer:
 
 
 def _mission_server(path: Path, vehicle: Vehicle, say):
-    """The mission protocol, with the stored mission in force from the start; it speaks
-    through ``say(severity, text)``."""
+    """The mission protocol, with the stored mission in force from the start (else its last
+    good version, else none, saying which and why); it speaks through ``say(severity, text)``.
+    """
     from autopilot.link.missions import MissionServer
 
-    server = MissionServer(str(path), on_change=vehicle.set_mission, statustext=say,
+    server = MissionServer(None, on_change=vehicle.set_mission, statustext=say,
                            on_current=vehicle.set_current)
+    items, current, note = store.load_mission(path, server.max_items, mav.enum_name)
+    if note:
+        say(Severity.WARNING, f"Mission: {note}")
+        print(f"autopilot: {note}", file=sys.stderr)
+    # Loaded here rather than by the server, which would start empty on a damaged file.
+    server.store_path = str(path)
+    server.items, server.current = items, current
     vehicle.set_mission(server.items, server.current)
     return server
 

@@ -15,31 +15,47 @@ import sys
 
 import numpy as np
 
+from airship.argtypes import bounded
 from airship.io import mavlink as mav
 from airship.physics import vehicle as V
 from sitl.scenarios import NAMES, get_scenario
 from sitl.server import LinkLost, Server
 
+MAX_DURATION = 1e7
+"""Longest flight, s (116 days)."""
+
+
+MAX_PORT = 65535
+MAX_INSTANCE = (MAX_PORT - max(mav.SITL_PORT, mav.AUTOPILOT_PORT)) // 10
+"""The largest --instance whose HIL ports (base + 10 N) stay ports (Zenoh's own check refuses
+the instances that put the telemetry's beyond them)."""
+
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m sitl", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
+    port = bounded("port", 1, MAX_PORT, integer=True)
     ap.add_argument("--vehicle", choices=list(V.PROFILES), default="paper-dt")
     ap.add_argument("--scenario", choices=NAMES, default="nominal")
-    ap.add_argument("--disturbance-scale", type=float, default=1.0)
-    ap.add_argument("--seed", type=int, default=None,
+    ap.add_argument("--disturbance-scale", type=float, default=1.0,
+                    help="scale s of the disturbance, a number >= 0 (default 1)")
+    ap.add_argument("--seed", type=bounded("seed", 0, integer=True), default=None,
                     help="adds the seeded turbulence field (none by default)")
-    ap.add_argument("--duration", type=float, default=600.0)
-    ap.add_argument("--instance", type=int, default=0, help="moves every port by 10 N")
-    ap.add_argument("--sitl-port", type=int, default=None)
-    ap.add_argument("--autopilot-port", type=int, default=None)
+    ap.add_argument("--duration", type=bounded("duration", 0.0, MAX_DURATION, open_low=True),
+                    default=600.0, help="simulated seconds (default 600)")
+    ap.add_argument("--instance", type=bounded("instance", 0, MAX_INSTANCE, integer=True),
+                    default=0, help=f"moves every port by 10 N (N in 0..{MAX_INSTANCE})")
+    ap.add_argument("--sitl-port", type=port, default=None)
+    ap.add_argument("--autopilot-port", type=port, default=None)
     ap.add_argument("--log", default=None, help="write times and states (npz) here")
-    ap.add_argument("--give-up-after", type=float, default=30.0,
+    ap.add_argument("--give-up-after", type=bounded("give-up time", 0.0, 1e6, open_low=True),
+                    default=30.0,
                     help="seconds without an answer before the SITL stops (default 30)")
     clock = ap.add_mutually_exclusive_group()
     clock.add_argument("--lockstep", action="store_true", help="wait for the autopilot (default)")
     clock.add_argument("--realtime", action="store_true", help="pace on the wall clock")
-    ap.add_argument("--speedup", type=float, default=None,
+    ap.add_argument("--speedup", type=bounded("speedup", 0.0, 1e4, open_low=True,
+                                               open_high=True), default=None,
                     help="real time: the pace (default 1); lockstep: the largest pace "
                          "(default: as fast as the autopilot answers)")
     ap.add_argument("--no-wait-armed", action="store_true",
@@ -53,31 +69,23 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
-    if not (args.duration > 0.0):
-        ap.error(f"duration must be > 0, got {args.duration}")
-    if args.instance < 0:
-        ap.error(f"instance must be >= 0, got {args.instance}")
-    if not (args.give_up_after > 0.0):
-        ap.error(f"give-up time must be > 0, got {args.give_up_after}")
-    if args.speedup is not None and not (0.0 < args.speedup < 1e4):
-        ap.error(f"speedup must be in (0, 10000), got {args.speedup}")
     try:
         sc = get_scenario(args.scenario, disturbance_scale=args.disturbance_scale,
                           turbulence_seed=args.seed)
     except ValueError as exc:
         ap.error(str(exc))
     sitl_port, ap_port = mav.hil_ports(args.instance)
+    sitl_port = sitl_port if args.sitl_port is None else args.sitl_port
+    ap_port = ap_port if args.autopilot_port is None else args.autopilot_port
     try:
         truth = _truth(args) if args.telemetry == "on" else None
     except (RuntimeError, ValueError) as exc:  # zenoh_link.ZenohLinkError and bad configs
         print(f"sitl: telemetry: {exc}", file=sys.stderr)
         return 2
     try:
-        server = Server(V.get_profile(args.vehicle), sc, args.sitl_port or sitl_port,
-                        args.autopilot_port or ap_port, truth=truth)
+        server = Server(V.get_profile(args.vehicle), sc, sitl_port, ap_port, truth=truth)
     except OSError as exc:
-        print(f"sitl: cannot bind UDP port {args.sitl_port or sitl_port}: {exc.strerror}",
-              file=sys.stderr)
+        print(f"sitl: cannot bind UDP port {sitl_port}: {exc.strerror}", file=sys.stderr)
         return 2
 
     def _stop(signum, frame):
@@ -95,7 +103,11 @@ def main(argv=None) -> int:
                                             wait_armed=not args.no_wait_armed,
                                             speedup=args.speedup)
     except LinkLost as exc:
-        print(f"sitl: {exc}", file=sys.stderr)
+        why = str(exc)
+        if server.stop:  # stopped while waiting for an answer that was not coming
+            why = ("stopped while waiting for an answer from the autopilot, which had stopped "
+                   f"answering ({server.stats.steps * server.plant.dt:g} s flown)")
+        print(f"sitl: {why}", file=sys.stderr)
         return 1
     finally:
         server.close()

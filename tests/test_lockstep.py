@@ -71,10 +71,10 @@ def test_lockstep_flies_the_same_at_any_pace(tmp_path):
 
 
 @pytest.mark.parametrize("args, words", [
-    (["sitl", "--duration", "-1"], "duration must be > 0"),
+    (["sitl", "--duration", "-1"], "duration must be in (0, "),
     (["sitl", "--scenario", "IV"], "invalid choice: 'IV'"),
     (["sitl", "--disturbance-scale", "-2"], "disturbance scale must be a number >= 0"),
-    (["sitl", "--instance", "-1"], "instance must be >= 0"),
+    (["sitl", "--instance", "-1"], "instance must be in 0.."),
     (["autopilot", "--controller", "pid"], "no parameter set 'pid'"),
     (["autopilot", "--vehicle", "blimp"], "invalid choice: 'blimp'"),
     (["autopilot", "--mode", "CRUISE", "--telemetry", "off"], "unknown mode 'CRUISE'"),

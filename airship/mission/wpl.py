@@ -236,11 +236,14 @@ def read_wpl(text: str) -> list[M.MissionItem]:
 
 
 def load_wpl(path) -> list[M.MissionItem]:
-    """Items of the QGC WPL 110 file ``path``; ValueError messages start with the path."""
-    with open(path, encoding="utf-8") as f:
-        text = f.read()
+    """Items of the QGC WPL 110 file ``path``; ValueError messages start with the path (also
+    for a file that is not UTF-8 text)."""
     try:
-        return read_wpl(text)
+        with open(path, encoding="utf-8") as f:
+            return read_wpl(f.read())
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{os.fspath(path)}: not a text file (byte {exc.start} is not "
+                         "UTF-8)") from None
     except ValueError as exc:
         raise ValueError(f"{os.fspath(path)}: {exc}") from None
 

@@ -4,8 +4,10 @@ A store file is one JSON document ``{"format": ..., "version": 1, "sha256": ...,
 whose digest covers the canonical encoding of ``data``. :func:`save` writes a temporary file in
 the same directory, flushes and fsyncs it, renames it over the old one and fsyncs the
 directory, so a reader sees the old file or the new one, never a mix. :func:`load` refuses
-anything cut off, edited or of another format and says why; the caller then falls back to
-the last good values or the defaults.
+anything cut off, edited, of another format or, for the formats kept here (parameters, the
+mission), whose data does not have the layout they write, and says why;
+:func:`load_last_good` then falls back to the previous version (``.prev``), then to the
+defaults, and says which it took.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import dataclasses
 import math
 from pathlib import Path
 
-from airship.mission.items import MissionItem
+from airship.mission.items import MAX_ITEMS, MissionItem, check_mission
 from params import table
 
 VERSION = 1
@@ -42,8 +44,9 @@ def previous(path: str | os.PathLike) -> Path:
 def save(path: str | os.PathLike, fmt: str, data) -> None:
     """Write ``data`` (JSON-able, finite numbers) atomically to ``path``.
 
-    The file it replaces is kept beside it (:func:`previous`), so that a store damaged later
-    (a disk error, a hand edit) still has a last good version.
+    The file it replaces is kept beside it (:func:`previous`) when it is a valid store, so that
+    a store damaged later (a disk error, a hand edit) still has a last good version; a damaged
+    one is dropped, so that saving over it never loses the good previous version.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -55,7 +58,7 @@ def save(path: str | os.PathLike, fmt: str, data) -> None:
             f.write(text)
             f.flush()
             os.fsync(f.fileno())
-        if path.exists():
+        if path.exists() and _valid(path, fmt):
             os.replace(path, previous(path))
         os.replace(tmp, path)
     except BaseException:
@@ -97,27 +100,46 @@ def load(path: str | os.PathLike, fmt: str):
         ok = False
     if not ok:
         raise StoreError(f"{path}: checksum mismatch (truncated or edited)")
+    layout = _LAYOUTS.get(fmt)
+    if layout is not None:
+        try:
+            layout(doc["data"])
+        except StoreError as exc:
+            raise StoreError(f"{path}: {exc}") from None
     return doc["data"]
 
 
-def load_last_good(path: str | os.PathLike, fmt: str):
-    """``(data, note)``: the store's data, else its previous version's, else None.
-
-    ``note`` is empty when the store was valid (or absent) and otherwise says what was refused
-    and what was taken instead, for a STATUSTEXT and the log.
-    """
+def _valid(path: Path, fmt: str) -> bool:
     try:
-        data = load(path, fmt)
-        if data is None:  # a crash between the two renames of save(): the previous is good
-            data = load(previous(path), fmt)
-        return data, ""
-    except StoreError as exc:
+        return load(path, fmt) is not None
+    except StoreError:
+        return False
+
+
+def load_last_good(path: str | os.PathLike, fmt: str, check=None, empty: str = "the defaults"):
+    """``(value, note)``: the first of the store and its previous version that loads (and that
+    ``check(data)`` takes: its result is the value, a StoreError refuses it), else None.
+
+    ``note`` is empty when the store was taken (or neither file exists) and otherwise says
+    what was refused, why, and what was taken instead (``empty`` when neither), for a
+    STATUSTEXT and the log.
+    """
+    path = Path(path)
+    refused = []
+    for p in (path, previous(path)):
         try:
-            data = load(previous(path), fmt)
-        except StoreError:
-            data = None
-        taken = "the last good version" if data is not None else "the defaults"
-        return data, f"{exc}; using {taken}"
+            data = load(p, fmt)
+            if data is None:  # none, or a crash between the two renames of save()
+                continue
+            value = data if check is None else check(data)
+        except StoreError as exc:
+            msg = str(exc)
+            refused.append(msg if msg.startswith(str(p)) else f"{p}: {msg}")
+            continue
+        if not refused:
+            return value, ""
+        return value, f"{'; '.join(refused)}; using the last good version {p.name}"
+    return None, (f"{'; '.join(refused)}; using {empty}" if refused else "")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -201,3 +223,33 @@ def mission_from_data(data) -> tuple[list[MissionItem], int]:
             vals.append(v)
         items.append(MissionItem(**dict(zip(MISSION_FIELDS, vals, strict=True))))
     return items, current
+
+
+def _params_layout(data) -> None:
+    """StoreError unless ``data`` is what :class:`ParamStore` writes: names to numbers."""
+    if not isinstance(data, dict):
+        raise StoreError(f"params store: data is a {type(data).__name__}, "
+                         "not a table of parameters")
+    for name, value in data.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise StoreError(f"params store: {name!r} is not a number")
+
+
+_LAYOUTS = {"params": _params_layout, MISSION_FORMAT: mission_from_data}
+"""The data layout of each format kept here, checked by :func:`load` after the checksum."""
+
+
+def load_mission(path: str | os.PathLike, max_items: int = MAX_ITEMS, names=None):
+    """``(items, current, note)``: the stored mission if the vehicle takes it
+    (:func:`airship.mission.items.check_mission`, enum ``names`` for its messages), else its
+    previous version, else no mission; ``note`` as :func:`load_last_good`'s."""
+    def check(data):
+        items, current = mission_from_data(data)
+        bad = check_mission(items, max_items, **({} if names is None else {"names": names}))
+        if bad is not None:
+            raise StoreError(f"stored mission refused: {bad[1]}")
+        return items, (current if 0 <= current < len(items) else 0)
+
+    value, note = load_last_good(path, MISSION_FORMAT, check, empty="an empty mission")
+    items, current = value if value is not None else ([], 0)
+    return items, current, note

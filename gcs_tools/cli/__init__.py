@@ -24,7 +24,7 @@ from gcs_tools.cli import campaign as campaign_cli
 from gcs_tools.cli import mission as mission_cli
 from gcs_tools.cli import vehicle as vehicle_cli
 from gcs_tools.cli import telemetry as telemetry_cli
-from gcs_tools.cli.argtypes import integer, number
+from airship.argtypes import integer, number
 
 
 def _vehicle(text: str) -> str:

@@ -12,7 +12,7 @@ import os
 import re
 import sys
 
-from gcs_tools.cli.argtypes import integer
+from airship.argtypes import integer
 
 SCHEDULER = re.compile(r"^(tcp|tls|ucx|inproc|ws|wss)://[^\s/]+$")
 

@@ -12,7 +12,7 @@ import argparse
 import functools
 import math
 
-from gcs_tools.cli.argtypes import integer, number
+from airship.argtypes import integer, number
 
 
 def _triple(kind: str, names: str):

@@ -13,7 +13,7 @@ import sys
 
 from airship.io.zenoh_link import ZenohLinkError
 from gcs_tools.ground.monitor import monitor
-from gcs_tools.cli.argtypes import integer, number
+from airship.argtypes import integer, number
 from gcs_tools.ground.record import record
 
 

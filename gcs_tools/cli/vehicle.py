@@ -3,7 +3,9 @@
 Each talks MAVLink to a running autopilot through :class:`gcs_tools.ground.client.GroundClient` (to
 127.0.0.1:14555 plus 10 per instance, or ``--port``), so it works beside MAVProxy or
 QGroundControl. Exit codes: 0 done, 1 the vehicle refused or did not answer (the reason is
-printed), 2 bad arguments.
+printed), 2 bad arguments, found before anything is sent: an unknown parameter name (names are
+taken as typed, in any case, never stripped), a file that cannot be read, a mission file without
+items (unless ``--allow-empty``) or of more than the 65535 items MAVLink counts.
 """
 
 from __future__ import annotations
@@ -11,21 +13,25 @@ from __future__ import annotations
 import sys
 
 from airship.io import mavlink as mav
+from airship.argtypes import integer, number
+
 d = mav.dialect
 
 
 def _link_args(p) -> None:
-    p.add_argument("--instance", type=int, default=0, help="autopilot instance N (default 0)")
-    p.add_argument("--port", type=int, default=None,
+    from gcs_tools.ground.client import MAX_INSTANCE
+
+    p.add_argument("--instance", type=integer("instance", 0, MAX_INSTANCE), default=0,
+                   help=f"autopilot instance N, 0..{MAX_INSTANCE} (default 0)")
+    p.add_argument("--port", type=integer("port", 1, 65535), default=None,
                    help="the autopilot's listening UDP port (default 14555 + 10 N)")
-    p.add_argument("--timeout", type=float, default=10.0, help="seconds to wait (default 10)")
+    p.add_argument("--timeout", type=number("timeout", 0.0, strict=True), default=10.0,
+                   help="seconds to wait (default 10)")
 
 
 def _client(args):
     from gcs_tools.ground.client import GroundClient
 
-    if args.instance < 0:
-        raise SystemExit(_fail(f"instance must be >= 0, got {args.instance}", 2))
     g = GroundClient(instance=args.instance, port=args.port)
     g.wait_heartbeat(args.timeout)
     return g
@@ -51,13 +57,15 @@ def _run(fn):
     return wrapped
 
 
-def _tool(sub, name: str, help: str, run, *positionals: str) -> None:
-    """One subcommand: its positional arguments, the link's options, and what it runs."""
+def _tool(sub, name: str, help: str, run, *positionals: str):
+    """One subcommand: its positional arguments, the link's options, and what it runs; its
+    parser, for options of its own."""
     q = sub.add_parser(name, help=help)
     for arg in positionals:
         q.add_argument(arg)
     _link_args(q)
     q.set_defaults(func=_run(run))
+    return q
 
 
 def add_parsers(sub, mission_sub=None) -> None:
@@ -76,7 +84,10 @@ def add_parsers(sub, mission_sub=None) -> None:
               lambda a, on=on: cmd_arm(a, on))
     _tool(sub, "mode", "switch flight mode (MANUAL, HOLD, AUTO)", cmd_mode, "name")
     if mission_sub is not None:
-        _tool(mission_sub, "upload", "upload a QGC WPL 110 file", cmd_mission_upload, "file")
+        up = _tool(mission_sub, "upload", "upload a QGC WPL 110 file", cmd_mission_upload,
+                   "file")
+        up.add_argument("--allow-empty", action="store_true",
+                        help="upload a file without items (clears the mission)")
         _tool(mission_sub, "download", "download the mission to a WPL file",
               cmd_mission_download, "file")
         _tool(mission_sub, "clear", "clear the mission", cmd_mission_clear)
@@ -93,9 +104,25 @@ def cmd_param_list(args) -> int:
     return 0
 
 
+def _param_name(text: str) -> tuple[str, str]:
+    """``(NAME, '')`` for a parameter of the table (any case), else ``('', why)``; the name
+    is taken as it is, never stripped."""
+    from params import table
+
+    name = text.upper()
+    if name in table.BY_NAME:
+        return name, ""
+    if text != text.strip():
+        return "", f"parameter name {text!r} has spaces around it"
+    return "", f"unknown parameter {text!r}"
+
+
 def cmd_param_get(args) -> int:
+    name, why = _param_name(args.name)
+    if why:
+        return _fail(why, 2)
     with _client(args) as g:
-        print(f"{args.name} {_format(g.param_get(args.name.upper(), args.timeout))}")
+        print(f"{name} {_format(g.param_get(name, args.timeout))}")
     return 0
 
 
@@ -108,15 +135,13 @@ def _set(g, name: str, value: float, timeout: float) -> str:
 
 
 def cmd_param_set(args) -> int:
-    from params import table
-
-    name = args.name.upper()
+    name, why = _param_name(args.name)
+    if why:
+        return _fail(why, 2)
     try:
         value = float(args.value)
     except ValueError:
         return _fail(f"value must be a number, got {args.value!r}", 2)
-    if name not in table.BY_NAME:
-        return _fail(f"unknown parameter {name!r}", 2)
     with _client(args) as g:
         why = _set(g, name, value, args.timeout)
     return _fail(why) if why else 0
@@ -126,10 +151,12 @@ def cmd_param_load(args) -> int:
     from params import table
 
     try:
-        with open(args.file) as f:
+        with open(args.file, encoding="utf-8") as f:
             values = table.parse_parm(f.read())
     except OSError as exc:
         return _fail(f"cannot read {args.file}: {exc.strerror}", 2)
+    except UnicodeDecodeError as exc:
+        return _fail(f"{args.file}: not a text file (byte {exc.start} is not UTF-8)", 2)
     except ValueError as exc:
         return _fail(f"{args.file}: {exc}", 2)
     refused = []
@@ -191,11 +218,18 @@ MISSION_RESULTS = {v: k.removeprefix("MAV_MISSION_") for k, v in vars(d).items()
 
 def cmd_mission_upload(args) -> int:
     from airship.mission.wpl import load_wpl
+    from gcs_tools.ground.client import MAX_MISSION_ITEMS
 
     try:
         items = load_wpl(args.file)
     except (OSError, ValueError) as exc:
         return _fail(str(exc), 2)
+    if not items and not args.allow_empty:
+        return _fail(f"{args.file}: no mission items (it would clear the mission; "
+                     "--allow-empty to do so)", 2)
+    if len(items) > MAX_MISSION_ITEMS:
+        return _fail(f"{args.file}: {len(items)} items, more than the {MAX_MISSION_ITEMS} a "
+                     "MAVLink mission can count", 2)
     with _client(args) as g:
         n = len(g.texts)
         result = g.mission_upload(items, args.timeout)

@@ -16,6 +16,10 @@ from airship.mission.items import MissionItem
 
 d = mav.dialect
 GCS_LISTEN_PORT = 14555
+MAX_INSTANCE = (65535 - GCS_LISTEN_PORT) // 10
+"""The largest instance whose listening port (14555 + 10 N) is a UDP port."""
+MAX_MISSION_ITEMS = 65535
+"""The most items a MISSION_COUNT can announce (its count is a uint16)."""
 
 
 class Timeout(RuntimeError):
@@ -27,10 +31,14 @@ class GroundClient:
 
     def __init__(self, instance: int = 0, port: int | None = None, sysid: int = 255,
                  compid: int = 190, bind_port: int = 0):
+        vehicle_port = port or GCS_LISTEN_PORT + 10 * instance
+        if instance < 0 or not 1 <= vehicle_port <= 65535:
+            raise ValueError(f"instance {instance}, port {vehicle_port}: not a vehicle's UDP "
+                             "port (1..65535)")
         self.codec = mav.Codec(src_system=sysid, src_component=compid)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", bind_port))
-        self.vehicle = ("127.0.0.1", port or GCS_LISTEN_PORT + 10 * instance)
+        self.vehicle = ("127.0.0.1", vehicle_port)
         self.sim_time = 0.0
         self.heartbeat = None
         self.texts: list[str] = []
@@ -217,7 +225,11 @@ class GroundClient:
 
     # -- missions ----------------------------------------------------------------------------
     def mission_upload(self, items: list[MissionItem], timeout: float = 10.0) -> int:
-        """Upload ``items``; the MISSION_ACK type (MAV_MISSION_ACCEPTED = 0 on success)."""
+        """Upload ``items``; the MISSION_ACK type (MAV_MISSION_ACCEPTED = 0 on success).
+        ValueError, before anything is sent, for more than :data:`MAX_MISSION_ITEMS`."""
+        if len(items) > MAX_MISSION_ITEMS:
+            raise ValueError(f"a mission of {len(items)} items: MAVLink counts at most "
+                             f"{MAX_MISSION_ITEMS}")
         self.send(d.MAVLink_mission_count_message(1, 1, len(items), 0))
         end = time.monotonic() + timeout
         while time.monotonic() < end:
