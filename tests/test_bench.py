@@ -46,3 +46,12 @@ def test_setup_sets_every_parameter_and_the_39_item_mission(tmp_path):
     out = bench_pair.setup_bench(workdir=tmp_path)
     assert out["parameters"] == 61 and out["mission_items"] == 39
     assert 0.0 < out["parameters_s"] < out["total_s"]
+
+
+def test_the_campaign_section_measures_a_real_cluster():
+    from gcs_tools.studies.bench_campaign import throughput, worker_memory
+
+    t = throughput(duration=20.0, runs=2)
+    assert t["runs"] == 4 and t["failed"] == 0 and t["efficiency"] > 0.0
+    m = worker_memory(first=2, total=6, duration=5.0)
+    assert m["failed"] == 0 and m["worker_rss_mb"][0] > 50.0 and m["ratio"] > 0.5

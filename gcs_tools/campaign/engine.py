@@ -74,16 +74,19 @@ class Progress:
 
 @contextmanager
 def client_for(workers: int | None, scheduler: str | None):
-    """A Dask client: of the running scheduler ``scheduler``, else of an embedded cluster of
-    ``workers`` processes (default: the core count) on loopback."""
+    """A Dask client, its workers warmed (:class:`WarmKernels`): of the running scheduler
+    ``scheduler``, else of an embedded cluster of ``workers`` processes (default: the core
+    count) on loopback."""
     if scheduler:
         with Client(scheduler, timeout="20s") as client:
+            client.register_plugin(WarmKernels())
             yield client
         return
     n = workers or os.cpu_count() or 1
     with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                       dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR) as cluster, \
             Client(cluster) as client:
+        client.register_plugin(WarmKernels())
         yield client
 
 
@@ -97,34 +100,41 @@ def _error_row(spec: CampaignSpec, run, exc) -> dict:
     return row
 
 
+def flown_rows(client: Client, spec: CampaignSpec, todo: list):
+    """The rows of the runs ``todo``, flown on ``client``'s workers, as they complete."""
+    by_key = {f"airship-run-{spec.digest}-{r.run_id}": r for r in todo}
+    futures = client.map(R.fly_run, [spec] * len(todo), todo, key=list(by_key), pure=False)
+    for fut in as_completed(futures):
+        if fut.status == "finished":
+            row = fut.result()
+        else:
+            row = _error_row(spec, by_key[fut.key], fut.exception())
+        fut.release()
+        yield row
+
+
 def fly_missing(spec: CampaignSpec, store: Store, workers: int | None = None,
                 scheduler: str | None = None, stream=None) -> dict:
     """Fly the runs of ``spec`` that ``store`` lacks; rows go to ``store`` as they come.
 
-    A KeyboardInterrupt leaves the rows so far written; it propagates after the flush.
+    Returns the runs flown and failed, the wall time and the part of it spent flying (after
+    the cluster is up and warm). A KeyboardInterrupt leaves the rows so far written; it
+    propagates after the flush.
     """
     todo = [r for r in spec.all_runs() if r.run_id not in store.done]
     t0 = time.perf_counter()
     if not todo:
-        return {"flown": 0, "failed": 0, "wall_s": 0.0}
+        return {"flown": 0, "failed": 0, "wall_s": 0.0, "flying_s": 0.0}
     progress = Progress(len(todo), stream)
     try:
         with client_for(workers, scheduler) as client:
-            client.register_plugin(WarmKernels())
-            by_key = {f"airship-run-{spec.digest}-{r.run_id}": r for r in todo}
-            futures = client.map(R.fly_run, [spec] * len(todo), todo, key=list(by_key),
-                                 pure=False)
-            for fut in as_completed(futures):
-                run = by_key[fut.key]
-                if fut.status == "finished":
-                    row = fut.result()
-                else:
-                    row = _error_row(spec, run, fut.exception())
+            t_ready = time.perf_counter()
+            for row in flown_rows(client, spec, todo):
                 store.add(row)
                 progress.update(bool(row["error"]))
-                fut.release()
+            t_end = time.perf_counter()
     finally:
         store.flush()
         progress.close()
     return {"flown": progress.done, "failed": progress.failed,
-            "wall_s": time.perf_counter() - t0}
+            "wall_s": time.perf_counter() - t0, "flying_s": t_end - t_ready}

@@ -17,6 +17,9 @@
 - ``user_paths``, ``setup``, ``first_start``: the pair as the README starts it beside
   ``airship fly`` and the loopback floor, a flight's set-up over MAVLink, and the first start
   of a fresh clone (:mod:`gcs_tools.studies.bench_pair`);
+- ``campaign``: a campaign's throughput on the local cluster against one in-process flight
+  times the worker count, and a worker's memory after 50 and 500 runs
+  (:mod:`gcs_tools.studies.bench_campaign`);
 - ``realtime``: both processes paced on the wall clock (``--realtime --speedup 1``) for 20 s:
   the autopilot's start jitter, overruns and cycle time and the SITL's lateness, alone and
   with five Zenoh subscriber processes (``airship record``) attached.
@@ -341,6 +344,7 @@ def run_bench(out_path: str | None = None) -> int:
     from pathlib import Path
 
     from gcs_tools.studies import bench_pair
+    from gcs_tools.studies.bench_campaign import campaign_bench
     from gcs_tools.studies.bench_parts import parts_bench
 
     repo = Path(__file__).resolve().parents[2]
@@ -351,11 +355,13 @@ def run_bench(out_path: str | None = None) -> int:
               "setup": _section(bench_pair.setup_bench),
               "realtime": _section(realtime_bench),
               "first_start": _section(lambda: bench_pair.first_start_bench(repo)),
+              "campaign": _section(campaign_bench),
               "targets": {"rk4_step_us": 20.0, "open_loop_sim_s_per_wall_s": 5000.0,
                           "control_cycle_us": 30.0, "closed_loop_realtime_factor": 300.0,
                           "lockstep_realtime_factor_with_telemetry": 100.0,
                           "fly_over_pair": 0.8, "setup_s": 3.0,
-                          "first_heartbeat_after_make_install_s": 5.0}}
+                          "first_heartbeat_after_make_install_s": 5.0,
+                          "campaign_efficiency": 0.85, "worker_memory_500_over_50": 1.10}}
     text = json.dumps(result, indent=2)
     print(text)
     if out_path:
