@@ -103,11 +103,7 @@ def main(argv=None) -> int:
                                             wait_armed=not args.no_wait_armed,
                                             speedup=args.speedup)
     except LinkLost as exc:
-        why = str(exc)
-        if server.stop:  # stopped while waiting for an answer that was not coming
-            why = ("stopped while waiting for an answer from the autopilot, which had stopped "
-                   f"answering ({server.stats.steps * server.plant.dt:g} s flown)")
-        print(f"sitl: {why}", file=sys.stderr)
+        print(f"sitl: {exc}", file=sys.stderr)
         return 1
     finally:
         server.close()
@@ -117,6 +113,10 @@ def main(argv=None) -> int:
         np.savez(args.log, times=times, states=states)
     st = server.stats
     flown = st.steps * server.plant.dt
+    if server.stop:
+        waiting = (" while waiting for an answer from the autopilot"
+                   if server.stopped_waiting else "")
+        print(f"sitl: stopped{waiting} after {flown:g} s of flight", file=sys.stderr)
     print(json.dumps({"steps": st.steps, "resends": st.resends, "stale": st.stale,
                       "wall_s": st.wall_s, "wait_armed_s": st.wait_s,
                       "speedup": flown / st.wall_s if st.wall_s > 0 else 0.0,

@@ -95,6 +95,7 @@ class Server:
         self.sock.bind(("127.0.0.1", sitl_port))
         self.truth = truth
         self.stop = False
+        self.stopped_waiting = False
         self.period = 0.0  # the autopilot's control period, s (channel 15)
 
     def close(self) -> None:
@@ -182,6 +183,10 @@ class Server:
                     act = self._await(sent or self._send_sensors(), resend_after,
                                       give_up_after)
                     sent = None
+                    if act is None:  # stopped while waiting: the flight so far stands
+                        times.append(plant.t)
+                        states.append(plant.x.copy())
+                        break
                 hold = self._hold_steps()
             hold -= 1
             plant.step(act)
@@ -211,9 +216,9 @@ class Server:
         self.sock.sendto(sent[1], self.peer)
         return sent
 
-    def _await(self, sent: tuple[int, bytes], resend_after, give_up_after) -> np.ndarray:
+    def _await(self, sent: tuple[int, bytes], resend_after, give_up_after):
         """The actuator command answering the sensors ``sent``, resending them while none
-        comes."""
+        comes; None if the server is stopped meanwhile (``stopped_waiting`` then says so)."""
         tu, datagram = sent
         deadline = time.monotonic() + give_up_after
         while True:
@@ -222,7 +227,10 @@ class Server:
             if got is None and self.stats.stale > stale:
                 continue  # an answer to an earlier time: wait on for this one
             if got is None:
-                if time.monotonic() > deadline or self.stop:
+                if self.stop:
+                    self.stopped_waiting = True
+                    return None
+                if time.monotonic() > deadline:
                     raise LinkLost(f"no answer from the autopilot for {give_up_after:g} s")
                 self.stats.resends += 1
                 self.sock.sendto(datagram, self.peer)

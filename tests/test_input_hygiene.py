@@ -262,11 +262,12 @@ def test_undecodable_files_are_named(tmp_path, listener):
 # ---------------------------------------------------------------------------------------------
 # 5. A SITL stopped after its autopilot has gone says so.
 
-def test_a_sitl_stopped_while_its_autopilot_is_gone_says_so(listener):
+def test_a_sitl_stopped_while_its_autopilot_is_gone_says_so(listener, tmp_path):
     (sitl_port,) = free_udp_ports(1)
     proc = subprocess.Popen(
         [sys.executable, "-m", "sitl", "--duration", "60", "--sitl-port", str(sitl_port),
-         "--autopilot-port", str(listener.port), "--no-wait-armed", "--telemetry", "off"],
+         "--autopilot-port", str(listener.port), "--no-wait-armed", "--telemetry", "off",
+         "--log", str(tmp_path / "log.npz")],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert listener.heard(60), "no sensor datagram from the SITL"  # in its loop
@@ -275,6 +276,8 @@ def test_a_sitl_stopped_while_its_autopilot_is_gone_says_so(listener):
         _, err = proc.communicate(timeout=30)
     finally:
         proc.kill()
-    assert proc.returncode == 1
-    assert "stopped while waiting for an answer from the autopilot" in err
-    assert "for 30 s" not in err
+    # a requested stop: the flight so far stands, its log is written, and it says why
+    assert proc.returncode == 0, err
+    assert "stopped while waiting for an answer from the autopilot after 0 s" in err
+    assert "for 30 s" not in err and "Traceback" not in err
+    assert (tmp_path / "log.npz").exists()
