@@ -115,7 +115,9 @@ def test_bad_arguments_exit_2_without_a_traceback(tmp_path):
     spec = write_spec(tmp_path)
     for args, words in ((["--workers", "0"], "workers"),
                         (["--scheduler", "localhost:8786"], "tcp://HOST:PORT"),
-                        (["--replay", "I-s0.0127-bsmc2-99999"], "no run")):
+                        (["--replay", "I-s0.0127-bsmc2-99999"], "no run"),
+                        (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"],
+                         "--workers sizes the embedded cluster")):
         p = subprocess.run(AIRSHIP + ["campaign", spec, "--out", str(tmp_path / "o")] + args,
                            capture_output=True, text=True, timeout=60)
         assert p.returncode == 2 and words in p.stderr and "Traceback" not in p.stderr

@@ -52,6 +52,9 @@ def _fail(msg: str, code: int = 2) -> int:
 def cmd_campaign(args) -> int:
     from gcs_tools.campaign.spec import SpecError, load
 
+    if args.workers is not None and args.scheduler is not None:
+        return _fail("--workers sizes the embedded cluster; with --scheduler the running "
+                     "cluster's workers fly the runs")
     try:
         spec, text = load(args.spec)
         if args.replay is not None:
