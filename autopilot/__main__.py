@@ -56,15 +56,19 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m autopilot", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     port = bounded("port", 1, MAX_PORT, integer=True)
-    ap.add_argument("--vehicle", choices=list(V.PROFILES), default="paper-dt")
+    ap.add_argument("--vehicle", choices=list(V.PROFILES), default="paper-dt",
+                    help="vehicle profile (default paper-dt)")
     ap.add_argument("--controller", default="do-bsmc2", help="ready parameter set (defaults)")
     ap.add_argument("--defaults", default=None, help="a NAME VALUE file of defaults instead")
     ap.add_argument("--reference", choices=REFERENCES, default="mission",
                     help="what AUTO flies: the uploaded mission, or the paper's helix (eq. 66)")
     ap.add_argument("--instance", type=bounded("instance", 0, MAX_INSTANCE, integer=True),
                     default=0, help=f"moves every port by 10 N (N in 0..{MAX_INSTANCE})")
-    ap.add_argument("--sitl-port", type=port, default=None)
-    ap.add_argument("--hil-port", type=port, default=None)
+    ap.add_argument("--sitl-port", type=port, default=None,
+                    help=f"the SITL's UDP port (default {mav.SITL_PORT} + 10 N)")
+    ap.add_argument("--hil-port", type=port, default=None,
+                    help=f"UDP port the autopilot's HIL link listens on (default "
+                         f"{mav.AUTOPILOT_PORT} + 10 N)")
     ap.add_argument("--gcs-port", type=port, default=None,
                     help="where the ground-station link sends (default 14550 + 10 N)")
     ap.add_argument("--gcs-listen-port", type=bounded("port", 0, MAX_PORT, integer=True),

@@ -35,8 +35,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m sitl", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     port = bounded("port", 1, MAX_PORT, integer=True)
-    ap.add_argument("--vehicle", choices=list(V.PROFILES), default="paper-dt")
-    ap.add_argument("--scenario", choices=NAMES, default="nominal")
+    ap.add_argument("--vehicle", choices=list(V.PROFILES), default="paper-dt",
+                    help="vehicle profile (default paper-dt)")
+    ap.add_argument("--scenario", choices=NAMES, default="nominal",
+                    help="the paper's scenario (default nominal)")
     ap.add_argument("--disturbance-scale", type=float, default=1.0,
                     help="scale s of the disturbance, a number >= 0 (default 1)")
     ap.add_argument("--seed", type=bounded("seed", 0, integer=True), default=None,
@@ -45,8 +47,10 @@ def build_parser() -> argparse.ArgumentParser:
                     default=600.0, help="simulated seconds (default 600)")
     ap.add_argument("--instance", type=bounded("instance", 0, MAX_INSTANCE, integer=True),
                     default=0, help=f"moves every port by 10 N (N in 0..{MAX_INSTANCE})")
-    ap.add_argument("--sitl-port", type=port, default=None)
-    ap.add_argument("--autopilot-port", type=port, default=None)
+    ap.add_argument("--sitl-port", type=port, default=None,
+                    help=f"UDP port the SITL listens on (default {mav.SITL_PORT} + 10 N)")
+    ap.add_argument("--autopilot-port", type=port, default=None,
+                    help=f"the autopilot's HIL port (default {mav.AUTOPILOT_PORT} + 10 N)")
     ap.add_argument("--log", default=None, help="write times and states (npz) here")
     ap.add_argument("--give-up-after", type=bounded("give-up time", 0.0, 1e6, open_low=True),
                     default=30.0,

@@ -64,8 +64,19 @@ def _radius(text: str) -> float:
     return val
 
 
+def version() -> str:
+    """The installed project's version."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("airship-flight-stack")
+    except metadata.PackageNotFoundError:
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="airship", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"airship {version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("trim", help="steady level, climbing or turning flight of a profile")
@@ -93,10 +104,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON")
 
     p = sub.add_parser("compare", help="fly controllers through a scenario in process")
-    p.add_argument("--scenario", choices=("nominal", "I", "II", "III"), default="nominal")
+    p.add_argument("--scenario", choices=("nominal", "I", "II", "III"), default="nominal",
+                   help="the paper's scenario (default nominal)")
     p.add_argument("--disturbance-scale", type=number("disturbance scale", 0.0), default=1.0,
                    help="scale s of the disturbance (default 1, the paper's)")
-    p.add_argument("--vehicle", type=_vehicle, default="paper-dt")
+    p.add_argument("--vehicle", type=_vehicle, default="paper-dt",
+                   help=f"profile: {', '.join(V.PROFILES)} (default paper-dt)")
     p.add_argument("--controllers", nargs="+", type=_controller, default=None,
                    metavar="NAME", help="ready parameter sets (default: all eight)")
     p.add_argument("--duration", type=number("duration", 0.0, strict=True), default=600.0,
@@ -119,9 +132,12 @@ def build_parser() -> argparse.ArgumentParser:
     telemetry_cli.add_parsers(sub)  # monitor, record
 
     p = sub.add_parser("fly", help="fly the helix through SITL and autopilot processes")
-    p.add_argument("--scenario", choices=("nominal", "I", "II", "III"), default="I")
-    p.add_argument("--controller", type=_controller, default="do-bsmc2")
-    p.add_argument("--vehicle", type=_vehicle, default="paper-dt")
+    p.add_argument("--scenario", choices=("nominal", "I", "II", "III"), default="I",
+                   help="the paper's scenario (default I)")
+    p.add_argument("--controller", type=_controller, default="do-bsmc2",
+                   help="ready parameter set (default do-bsmc2)")
+    p.add_argument("--vehicle", type=_vehicle, default="paper-dt",
+                   help=f"profile: {', '.join(V.PROFILES)} (default paper-dt)")
     p.add_argument("--duration", type=number("duration", 0.0, strict=True), default=600.0,
                    help="simulated seconds (default 600)")
     p.add_argument("--speedup", type=number("speedup", 0.0, strict=True), default=None,
@@ -138,7 +154,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("demo", help="the main job of `make demo`")
     p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
-    p.add_argument("--vehicle", type=_vehicle, default="paper-dt")
+    p.add_argument("--vehicle", type=_vehicle, default="paper-dt",
+                   help=f"profile: {', '.join(V.PROFILES)} (default paper-dt)")
 
     p = sub.add_parser("bench", help="speed of the plant (`make bench`)")
     p.add_argument("--out", default=None, help="also write the JSON to this file")
