@@ -17,19 +17,25 @@ not wait. The achieved speed-up and the lateness of the steps are reported.
 In both, with ``wait_armed`` the plant holds its initial state (time stays 0) until an answer
 says the vehicle is armed: the scenario starts when the autopilot takes over, so the flight
 does not depend on how long the ground station took to set it up.
+
+The socket is connected to the autopilot's HIL port (:class:`airship.io.udp.PeerSocket`): a
+stranger's datagram (a spoofed HIL_ACTUATOR_CONTROLS, say) never reaches the exchange; such
+datagrams are counted (``strangers`` in the stats and the final JSON's ``link``) and reported
+on stderr at most every STRANGERS_SAY_S s.
 """
 
 from __future__ import annotations
 
 import os
 import socket
+import sys
 import time
 from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from airship.io import hil_wire
+from airship.io import hil_wire, udp
 from airship.io import mavlink as mav
 from airship.physics import state as S
 from airship.physics.vehicle import VehicleProfile
@@ -38,6 +44,8 @@ from sitl.scenarios import Scenario
 
 HOLD_RESEND = 0.05  # s between sensor datagrams while the plant waits for arming
 SPIN_S = float(os.environ.get("AIRSHIP_SPIN_S", "0.002"))  # s polled before sleeping
+STRANGERS_SAY_S = 10.0  # s of wall time between reports of strangers' datagrams
+WATCH_EVERY = 100  # plant steps between counts of strangers' datagrams
 
 
 def _sleep_until(target: float) -> float:
@@ -56,7 +64,7 @@ def _spin_recv(sock, seconds: float) -> bytes | None:
     end = time.perf_counter() + seconds
     while True:
         try:
-            return sock.recvfrom(65536)[0]
+            return sock.recv(65536)
         except BlockingIOError:
             if time.perf_counter() > end:
                 return None
@@ -72,6 +80,7 @@ class ServerStats:
     wall_s: float = 0.0
     wait_s: float = 0.0
     late_p99_ms: float = 0.0
+    strangers: int = 0  # datagrams from anyone but the autopilot, dropped
     link: dict = field(default_factory=dict)
 
 
@@ -90,16 +99,38 @@ class Server:
         self.link = hil_wire.SensorLink(self.codec, profile)
         self._sample, self._wind = np.empty(S.N_SENSORS), np.empty(3)
         self.stats = ServerStats()
-        self.peer = ("127.0.0.1", autopilot_port)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", sitl_port))
+        # Connected to the autopilot's port: no one else's datagram reaches the exchange.
+        self.link_socket = udp.PeerSocket(sitl_port, autopilot_port)
+        self.sock = self.link_socket.sock
+        self._strangers_said = 0
+        self._strangers_wall = 0.0
         self.truth = truth
         self.stop = False
         self.stopped_waiting = False
         self.period = 0.0  # the autopilot's control period, s (channel 15)
 
     def close(self) -> None:
-        self.sock.close()
+        self.link_socket.close()
+
+    def _send(self, datagram: bytes) -> None:
+        try:
+            self.sock.send(datagram)
+        except OSError:  # the autopilot's port refused an earlier one: not there (yet)
+            pass
+
+    def watch_strangers(self) -> None:
+        """Count the datagrams strangers sent to the SITL's port; say so on stderr, at most
+        every STRANGERS_SAY_S s of wall time."""
+        ls = self.link_socket
+        ls.drain()
+        self.stats.strangers = ls.strangers
+        now = time.monotonic()
+        if ls.strangers > self._strangers_said and now - self._strangers_wall >= STRANGERS_SAY_S:
+            host, port = ls.last_stranger or ("?", 0)
+            print(f"sitl: dropped {ls.strangers - self._strangers_said} datagrams from "
+                  f"strangers on the HIL port (last from {host}:{port}); "
+                  f"{ls.strangers} so far", file=sys.stderr, flush=True)
+            self._strangers_said, self._strangers_wall = ls.strangers, now
 
     def _datagram(self) -> tuple[int, bytes]:
         tu = mav.usec(self.plant.t)
@@ -118,7 +149,7 @@ class Server:
         if data is None:
             self.sock.settimeout(timeout)
             try:
-                data, _ = self.sock.recvfrom(65536)
+                data = self.sock.recv(65536)
             except (socket.timeout, BlockingIOError):
                 return None
             except OSError:  # ICMP port unreachable: the autopilot is not there (yet)
@@ -134,7 +165,8 @@ class Server:
         heard = t0
         tu, datagram = self._datagram()
         while not self.stop:
-            self.sock.sendto(datagram, self.peer)
+            self.watch_strangers()
+            self._send(datagram)
             end = time.monotonic() + HOLD_RESEND
             while time.monotonic() < end:
                 stale = self.stats.stale
@@ -172,6 +204,8 @@ class Server:
             if k % record_every == 0:
                 times.append(plant.t)
                 states.append(plant.x.copy())
+                if k % WATCH_EVERY == 0:
+                    self.watch_strangers()
             if k == n or self.stop:
                 break
             if speedup is not None and sent is None:
@@ -200,7 +234,8 @@ class Server:
             if self.truth is not None:
                 self.truth.publish(plant.t, plant)
         stats.wall_s = time.perf_counter() - t0
-        stats.link = self.codec.stats()
+        self.watch_strangers()
+        stats.link = {**self.codec.stats(), "strangers": stats.strangers}
         return np.array(times), np.array(states)
 
     def _hold_steps(self) -> int:
@@ -213,7 +248,7 @@ class Server:
     def _send_sensors(self) -> tuple[int, bytes]:
         """Send the sensors for the present time: the exchange's (time_usec, datagram)."""
         sent = self._datagram()
-        self.sock.sendto(sent[1], self.peer)
+        self._send(sent[1])
         return sent
 
     def _await(self, sent: tuple[int, bytes], resend_after, give_up_after):
@@ -233,7 +268,7 @@ class Server:
                 if time.monotonic() > deadline:
                     raise LinkLost(f"no answer from the autopilot for {give_up_after:g} s")
                 self.stats.resends += 1
-                self.sock.sendto(datagram, self.peer)
+                self._send(datagram)
                 continue
             act, self.period, _ = got
             return act
@@ -255,14 +290,16 @@ class Server:
             if k % record_every == 0:
                 times.append(plant.t)
                 states.append(plant.x.copy())
+                if k % WATCH_EVERY == 0:
+                    self.watch_strangers()
             if k == n or self.stop:
                 break
             target = t0 + k * period
             late.append(_sleep_until(target) - target)
-            self.sock.sendto(self._datagram()[1], self.peer)
+            self._send(self._datagram()[1])
             while True:
                 try:
-                    data, _ = self.sock.recvfrom(65536)
+                    data = self.sock.recv(65536)
                 except (BlockingIOError, OSError):
                     break
                 for msg in self.codec.decode(data):
@@ -274,5 +311,6 @@ class Server:
                 self.truth.publish(plant.t, plant)
         stats.wall_s = time.perf_counter() - t0
         stats.late_p99_ms = float(np.percentile(late, 99) * 1e3) if late else 0.0
-        stats.link = self.codec.stats()
+        self.watch_strangers()
+        stats.link = {**self.codec.stats(), "strangers": stats.strangers}
         return np.array(times), np.array(states)

@@ -21,28 +21,32 @@ Two clocks:
   overrun statistics.
 
 The SITL link is watched on the wall clock: quiet for FS_TIMEOUT s, the vehicle enters its
-failsafe (STATUSTEXT, HEARTBEAT state CRITICAL); the next sensor packet ends it.
+failsafe (STATUSTEXT, HEARTBEAT state CRITICAL); the next sensor packet ends it. The HIL socket
+is connected to the SITL's port (:class:`airship.io.udp.PeerSocket`): no one else's datagram
+reaches the loop; strangers' datagrams are counted (``hil_strangers`` in the timing topic and
+the loop's summary) and reported by STATUSTEXT at most every STRANGERS_SAY_S s.
 """
 
 from __future__ import annotations
 
 import os
 import select
-import socket
 import time
 from collections import deque
 
 import numpy as np
 
-from airship.io import hil_wire
+from airship.io import hil_wire, udp
 from airship.io import mavlink as mav
 from autopilot.control.core import Measurement
 from autopilot.flight.scheduler import ControlSchedule
-from autopilot.flight.vehicle import MODES, Vehicle
+from autopilot.flight.vehicle import MODES, Say, Severity, Vehicle
 
 
 SPIN_S = float(os.environ.get("AIRSHIP_SPIN_S", "0.002"))  # s polled before sleeping
 STATUS_REPEAT_S = 1.0  # s of wall time between repeats of an unchanged status topic
+STRANGERS_SAY_S = 10.0  # s of wall time between reports of strangers' datagrams
+WATCH_S = 0.2  # s of wall time between counts of strangers' datagrams
 
 
 def _spin_ready(sock, seconds: float) -> bool:
@@ -96,10 +100,13 @@ class Autopilot:
         self.speedup = speedup
         self.codec = mav.Codec(src_system=1, src_component=1)
         self.wire = hil_wire.ActuatorLink(self.codec, vehicle.profile)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", hil_port))
+        # Connected to the SITL's port: no one else's datagram reaches the exchange.
+        self.link_socket = udp.PeerSocket(hil_port, sitl_port)
+        self.sock = self.link_socket.sock
         self.sock.setblocking(False)
-        self.peer = ("127.0.0.1", sitl_port)
+        self._strangers_said = 0
+        self._strangers_wall = 0.0
+        self._strangers_watched = 0.0
         self.stats = LoopStats()
         self.last_tu: int | None = None
         self.last_armed = False
@@ -113,7 +120,26 @@ class Autopilot:
         self._status_wall = 0.0
 
     def close(self) -> None:
-        self.sock.close()
+        self.link_socket.close()
+
+    def _send(self, datagram: bytes) -> None:
+        try:
+            self.sock.send(datagram)
+        except OSError:  # the SITL's port refused an earlier one: not there (any more)
+            pass
+
+    def _watch_strangers(self, now_wall: float) -> None:
+        """Count the datagrams strangers sent to the HIL port; say so (STATUSTEXT to every
+        station) at most every STRANGERS_SAY_S s of wall time."""
+        ls = self.link_socket
+        ls.drain()
+        if ls.strangers > self._strangers_said and (
+                now_wall - self._strangers_wall >= STRANGERS_SAY_S):
+            host, port = ls.last_stranger or ("?", 0)
+            self._say((Say(Severity.WARNING,
+                           f"HIL: {ls.strangers - self._strangers_said} datagrams from "
+                           f"strangers dropped (last {host}:{port})"),))
+            self._strangers_said, self._strangers_wall = ls.strangers, now_wall
 
     # -- one scheduler step ------------------------------------------------------------------
     def _control(self, m: Measurement) -> np.ndarray:
@@ -160,7 +186,8 @@ class Autopilot:
         s = self.stats
         last = s.cycle_us[-1] if s.cycle_us else 0.0
         return {"ticks": s.ticks, "holds": s.holds, "overruns": s.overruns, "cycle_us": last,
-                "jitter_us": s.jitter_us[-1] if s.jitter_us else 0.0}
+                "jitter_us": s.jitter_us[-1] if s.jitter_us else 0.0,
+                "hil_strangers": self.link_socket.strangers}
 
     def _reply(self, tu: int, cmd) -> None:
         period_us = int(round(1e6 / self.vehicle.params["SCHED_CTRL_HZ"]))
@@ -168,7 +195,7 @@ class Autopilot:
                                            period_us)
         self.last_tu, self.last_armed = tu, self.vehicle.armed
         try:
-            self.sock.sendto(self.last_reply, self.peer)
+            self._send(self.last_reply)
         except OSError:
             pass
 
@@ -176,7 +203,7 @@ class Autopilot:
         """Every sensor datagram waiting; in lockstep each new one is a scheduler step."""
         while True:
             try:
-                data, _ = self.sock.recvfrom(65536)
+                data = self.sock.recv(65536)
             except (BlockingIOError, InterruptedError):
                 return
             except OSError:
@@ -192,7 +219,7 @@ class Autopilot:
             if tu == self.last_tu and self.vehicle.armed == self.last_armed:
                 self.stats.repeats += 1
                 try:
-                    self.sock.sendto(self.last_reply, self.peer)
+                    self._send(self.last_reply)
                 except OSError:
                     pass
                 continue
@@ -289,10 +316,15 @@ class Autopilot:
             if self.telemetry is not None:
                 self.telemetry.flush_due()  # samples waiting for their burst while idle
             self._watch_link(now)
+            if now - self._strangers_watched >= WATCH_S:
+                self._strangers_watched = now
+                self._watch_strangers(now)
             quiet_since = self.last_packet_wall if self.last_packet_wall is not None else start
             if idle_timeout is not None and now - quiet_since > idle_timeout:
                 break
-        return {**self.stats.summary(), **self.codec.stats()}
+        self.link_socket.drain()
+        return {**self.stats.summary(), **self.codec.stats(),
+                "strangers": self.link_socket.strangers}
 
     def _realtime_tick(self, now: float, scheduled: float, period: float) -> None:
         self.stats.jitter_us.append((now - scheduled) * 1e6)

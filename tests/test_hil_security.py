@@ -1,0 +1,125 @@
+"""The HIL link takes datagrams from its peer only.
+
+An attacker on loopback floods the SITL's port with HIL_ACTUATOR_CONTROLS answering every
+time of the flight (armed, full thrust, surfaces at their limits) and the autopilot's HIL port
+with spoofed sensor datagrams (time 0, 1000 s ahead, a position of 3e38 m, a zero quaternion).
+The flight is the quiet harness flight to the bit, and both processes count what they dropped.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+import threading
+
+import numpy as np
+
+from airship.io import mavlink as mav
+from airship.io.udp import PeerSocket
+from airship.physics import vehicle as V
+from gcs_tools.rig import free_udp_ports
+from gcs_tools.sim import fly
+from sitl.scenarios import get_scenario
+
+DURATION = 20.0
+
+
+def _attack_datagrams(duration: float) -> tuple[list[bytes], list[bytes]]:
+    codec = mav.Codec(1, 1)
+    bad_cmd = [1e5, 1e5, 0.5, 0.4, -0.4, 0.4, -0.4]
+    answers = [codec.encode(mav.encode_actuators(k * 10_000, bad_cmd, V.PAPER_DT, armed=True,
+                                                 period_us=10_000))
+               for k in range(int(duration * 100) + 1)]
+    sitl = mav.Codec(1, mav.dialect.MAV_COMP_ID_USER1)
+    good = ((0.0, 0.0, -20000.0), (1.0, 0.0, 0.0, 0.0), (18.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+            18.0, 0.0, 0.0)
+    sensors = [sitl.encode_datagram(mav.encode_sensors(0, *good)),
+               sitl.encode_datagram(mav.encode_sensors(1000_000_000, *good))]
+    odo = mav.encode_sensors(0, *good)
+    odo[0].x = odo[0].y = odo[0].z = 3e38
+    odo[0].q = [0.0, 0.0, 0.0, 0.0]
+    sensors.append(sitl.encode_datagram(odo))
+    return answers, sensors
+
+
+def test_spoofed_sensors_and_an_actuator_flood_change_nothing(tmp_path):
+    sitl_port, hil_port = free_udp_ports(2)
+    answers, sensors = _attack_datagrams(DURATION)
+    stop = threading.Event()
+    sent = [0]
+
+    def attack():
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        while not stop.is_set():
+            for k, a in enumerate(answers):
+                s.sendto(a, ("127.0.0.1", sitl_port))
+                s.sendto(sensors[k % len(sensors)], ("127.0.0.1", hil_port))
+                sent[0] += 2
+                if stop.is_set():
+                    break
+        s.close()
+
+    log = tmp_path / "sitl.npz"
+    autopilot = subprocess.Popen(
+        [sys.executable, "-m", "autopilot", "--controller", "do-bsmc2", "--sitl-port",
+         str(sitl_port), "--hil-port", str(hil_port), "--idle-timeout", "3",
+         "--reference", "helix", "--mode", "AUTO", "--arm", "--telemetry", "off",
+         "--state-dir", str(tmp_path / "state")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    attacker = threading.Thread(target=attack, daemon=True)
+    attacker.start()
+    try:
+        sitl = subprocess.run(
+            [sys.executable, "-m", "sitl", "--scenario", "I", "--disturbance-scale", "0.0127",
+             "--duration", str(DURATION), "--sitl-port", str(sitl_port), "--autopilot-port",
+             str(hil_port), "--log", str(log), "--telemetry", "off"],
+            capture_output=True, text=True, timeout=600)
+        stop.set()
+        out, err = autopilot.communicate(timeout=60)
+    finally:
+        stop.set()
+        autopilot.kill()
+    attacker.join(5)
+    assert sitl.returncode == 0, sitl.stderr
+    f = fly("do-bsmc2", get_scenario("I", disturbance_scale=0.0127), V.PAPER_DT,
+            duration=DURATION, wire=True)
+    # Every actuator sample the plant took was the autopilot's: the flight is the quiet one.
+    np.testing.assert_array_equal(np.load(log)["states"][-1], f.final_state)
+    sitl_stats, ap_stats = json.loads(sitl.stdout), json.loads(out)
+    assert sent[0] > 1000
+    assert sitl_stats["link"]["strangers"] > 100, sitl_stats
+    assert ap_stats["strangers"] > 100, ap_stats
+    assert "datagrams from strangers" in sitl.stderr
+    assert "Traceback" not in sitl.stderr + err
+
+
+def test_a_port_in_use_is_refused_and_strangers_are_counted():
+    a, b, c = free_udp_ports(3)
+    link = PeerSocket(a, b)
+    try:
+        try:
+            PeerSocket(a, c)
+            raise AssertionError("a second link on the same port was accepted")
+        except OSError:
+            pass
+        peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        peer.bind(("127.0.0.1", b))
+        stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        for k in range(20):
+            peer.sendto(b"peer%d" % k, ("127.0.0.1", a))
+            stranger.sendto(b"stranger%d" % k, ("127.0.0.1", a))
+        link.sock.settimeout(1.0)
+        got = [link.sock.recv(100) for _ in range(20)]
+        assert all(g.startswith(b"peer") for g in got)
+        import time
+
+        deadline = time.monotonic() + 2.0
+        while link.strangers < 20 and time.monotonic() < deadline:
+            link.drain()
+        assert link.strangers == 20 and link.last_stranger[1] == stranger.getsockname()[1]
+        peer.close()
+        stranger.close()
+    finally:
+        link.close()
