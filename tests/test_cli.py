@@ -57,3 +57,36 @@ def test_bad_input_exits_2_naming_the_problem(args, words):
     out = airship(*args)
     assert out.returncode == 2
     assert words in out.stderr
+
+
+def _options(parser, path):
+    """Every argument of ``parser`` and its subcommands, as (command path, argument, help)."""
+    import argparse
+
+    for a in parser._actions:
+        if isinstance(a, argparse._SubParsersAction):
+            for name, sub in a.choices.items():
+                yield from _options(sub, path + [name])
+        elif not isinstance(a, (argparse._HelpAction, argparse._VersionAction)):
+            yield " ".join(path), "/".join(a.option_strings) or a.dest, a.help
+
+
+def test_every_option_of_every_command_has_plain_help():
+    import re
+
+    from autopilot.__main__ import build_parser as autopilot_parser
+    from gcs_tools.cli import build_parser
+    from sitl.__main__ import build_parser as sitl_parser
+
+    found = [*_options(build_parser(), ["airship"]), *_options(sitl_parser(), ["sitl"]),
+             *_options(autopilot_parser(), ["autopilot"])]
+    assert len(found) > 100
+    missing = [f"{c} {a}" for c, a, h in found if not h]
+    marked = [f"{c} {a}: {h}" for c, a, h in found if h and re.search(r"`|\*\*|<[a-z]+>", h)]
+    assert not missing and not marked, (missing, marked)
+
+
+def test_version():
+    p = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "--version"],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0 and p.stdout.startswith("airship ") and "." in p.stdout

@@ -122,3 +122,31 @@ def test_check_mission():
     assert code == D.MAV_MISSION_UNSUPPORTED
     assert text == "item 2: MAV_CMD 22 (NAV_TAKEOFF) is not supported"
     assert ms.check_mission([]) is None
+
+
+def test_a_home_row_as_item_0_is_kept_and_not_flown():
+    """MAVProxy's `wp load` uploads a WPL file's row 0 (home) as item 0, as ArduPilot expects:
+    the vehicle keeps it and flies from item 1."""
+    from airship.physics import vehicle as V
+    from autopilot.flight.vehicle import Vehicle
+    from params import table
+
+    params = {**table.load_set("do-bsmc2"), "HOME_LAT": HOME.lat_deg, "HOME_LON": HOME.lon_deg,
+              "HOME_ALT": HOME.alt_m}
+    home_row = ms.item_at([0.0, 0.0, 0.0], HOME, relative=False)
+    home_rel = ms.item_at([0.3, -0.2, 0.0], HOME)  # 6 decimals of a degree, above home
+    first = ms.item_at([500.0, 0.0, -20000.0], HOME)
+    assert ms.is_home_row([home_row, first], HOME) and ms.is_home_row([home_rel, first], HOME)
+    # not a home row: alone, followed by no position item, high above home, or not a waypoint
+    assert not ms.is_home_row([home_row], HOME)
+    speed = MissionItem(ms.DO_CHANGE_SPEED, frame=ms.FRAME_MISSION, param1=0.0, param2=12.5)
+    assert not ms.is_home_row([home_row, speed], HOME)
+    assert not ms.is_home_row([ms.item_at([0.0, 0.0, -20000.0], HOME), first], HOME)
+    loiter = ms.item_at([0.0, 0.0, 0.0], HOME, ms.NAV_LOITER_TURNS, param1=1.0, param3=500.0)
+    assert not ms.is_home_row([loiter, first], HOME)
+    v = Vehicle(V.PAPER_DT, params)
+    v.set_mission([home_row, first])
+    assert v.mission_current == 1 and len(v.mission) == 2
+    assert v.set_current(0) and v.mission_current == 1
+    v.set_mission([first, home_row])
+    assert v.mission_current == 0

@@ -39,17 +39,23 @@ def same_item(a: M.MissionItem, b: M.MissionItem) -> bool:
 @pytest.mark.parametrize("direction", [+1, -1])
 def test_write_read_round_trip_is_exact(home, form, direction):
     items = MF.helix_mission(home, turns=1.5, form=form, direction=direction)
-    text = MF.write_wpl(items)
-    back = MF.read_wpl(text)
+    text = MF.write_wpl(items, home)
+    got = MF.parse_wpl(text)
+    back = got.items
+    assert got.home == home
     assert len(back) == len(items)
     assert all(same_item(a, b) for a, b in zip(items, back, strict=True))
-    assert MF.write_wpl(back) == text
+    assert MF.write_wpl(back, got.home) == text
     lines = text.splitlines()
     assert lines[0] == "QGC WPL 110"
     rows = [ln.split("\t") for ln in lines[1:]]
     assert all(len(r) == 12 for r in rows)
-    assert [int(r[0]) for r in rows] == list(range(len(items)))
-    assert [r[1] for r in rows] == ["1"] + ["0"] * (len(items) - 1)   # CURRENT
+    assert [int(r[0]) for r in rows] == list(range(len(items) + 1))   # row 0 home, then items
+    assert [r[1] for r in rows] == ["1"] + ["0"] * len(items)           # CURRENT
+    # Row 0 is home as Mission Planner writes it and QGroundControl reads it: a NAV_WAYPOINT in
+    # GLOBAL (above mean sea level) at home.
+    assert rows[0][2:4] == ["0", "16"] and float(rows[0][10]) == home.alt_m
+    assert (float(rows[0][8]), float(rows[0][9])) == (home.lat_deg, home.lon_deg)
     # Readable: lat/lon with 8 decimals, altitudes in whole mm (no float noise).
     assert all(re.fullmatch(r"-?\d+\.\d{8}", c) for r in rows for c in r[8:10])
     assert all(re.fullmatch(r"-?\d+\.\d{3}", r[10]) for r in rows)
@@ -62,6 +68,37 @@ def test_round_trip_of_awkward_values():
              M.MissionItem(command=M.DO_CHANGE_SPEED, frame=M.FRAME_MISSION, param2=-0.0)]
     back = MF.read_wpl(MF.write_wpl(items))
     assert all(same_item(a, b) for a, b in zip(items, back, strict=True))
+    assert MF.parse_wpl(MF.write_wpl(items)).home == geo.Home()   # the HOME_* defaults
+
+
+def test_row_0_is_home_and_not_an_item():
+    text = ("QGC WPL 110\n"
+            "0\t1\t0\t16\t0\t0\t0\t0\t47.39774190\t8.54559380\t488.000\t1\n"
+            "1\t0\t3\t16\t0\t0\t0\t0\t47.39800000\t8.54600000\t50.000\t1\n")
+    got = MF.parse_wpl(text)
+    assert got.home == geo.Home(47.3977419, 8.5455938, 488.0)
+    assert len(got.items) == 1 and (got.items[0].x, got.items[0].z) == (473980000, 50.0)
+    # Mission Planner writes its home row with command 0 (pymavlink's mavwp reads it as 16).
+    assert MF.parse_wpl(text.replace("\t0\t16\t", "\t0\t0\t", 1)).home == got.home
+    # Only a home row: a home and no items; only the header: neither.
+    assert MF.parse_wpl(text.splitlines()[0] + "\n" + text.splitlines()[1]).items == []
+    assert MF.parse_wpl("QGC WPL 110\n") == MF.MissionFile(home=None, items=[])
+
+
+@pytest.mark.parametrize("row0, words", [
+    ("0 1 2 178 1 20 -1 0 0 0 0 1", "line 2: row 0 is home in QGC WPL 110 (the items start at "
+                                    "row 1), so it must be a NAV_WAYPOINT (16) at home, got "
+                                    "MAV_CMD 178"),
+    ("0 1 6 18 1 0 500 0 1 2 3 1", "got MAV_CMD 18"),
+    ("0 1 2 16 0 0 0 0 1 2 3 1", "line 2: row 0 (home) must be in a geodetic frame"),
+    ("0 1 0 16 0 0 0 0 89.5 2 3 1", "line 2: row 0 (home): home latitude must be within +-89"),
+])
+def test_a_row_0_that_is_not_home_is_refused(row0, words):
+    # A file written before the home row (row 0 its first item) is refused, not read without
+    # its first item, when that item cannot be home.
+    with pytest.raises(ValueError) as exc:
+        MF.read_wpl(f"QGC WPL 110\n{row0}\n1 0 6 16 0 0 0 0 1 2 3 1\n")
+    assert words in str(exc.value)
 
 
 @pytest.mark.parametrize("home", HOMES)
@@ -178,11 +215,12 @@ HAND_WRITTEN = """
    # indented comment
 
 QGC  WPL   110
-# row 0 is an ordinary item here
-0 1 3 16 0 5 0 nan 47.3977419 8.5455938 50.5 1
+# row 0 is home
+0 1 0 16 0 0 0 0 47.3977419 8.5455938 400 1
+1 0 3 16 0 5 0 nan 47.3977419 8.5455938 50.5 1
 
-1  0  3  18  2.5  0  -120  0  47.39800000  8.54600000  80  1
-2\t0\t2 178 1 20 -1 0 0 0 0 1
+2  0  3  18  2.5  0  -120  0  47.39800000  8.54600000  80  1
+3\t0\t2 178 1 20 -1 0 0 0 0 1
 """
 
 
@@ -199,6 +237,7 @@ def test_a_hand_written_file_loads():
     # Frame 3 (GLOBAL_RELATIVE_ALT) is kept and understood by MissionItem.ned.
     home = geo.Home(47.3977419, 8.5455938, 400.0)
     assert np.allclose(wp.ned(home), [0.0, 0.0, -50.5], atol=1e-6)
+    assert MF.parse_wpl(HAND_WRITTEN).home == home
     assert MF.read_wpl("QGC WPL 110\n") == []
 
 
@@ -208,6 +247,8 @@ def test_a_hand_written_file_loads():
     ("", "no 'QGC WPL 110' header"),
     ("QGC WPL 110\n0 1 6 16 0 0 0 0 1 2 3 1\n\n1 0 6 16 0 0 0 0 1 2 3\n",
      "line 4: expected 12 fields, got 11"),
+    ("QGC WPL 110\n0 1 6 16 0 0 0 0 1 2 3 1\n1 0 6 16 0 0 0 0 1 2 NaN 1\n",
+     "line 3: Z/ALT must be a finite number"),
     ("QGC WPL 110\n0 1 6 16 0 0 0 0 1 2 3 1 9\n", "line 2: expected 12 fields, got 13"),
     ("QGC WPL 110\n0 1 6 16 abc 0 0 0 1 2 3 1\n", "line 2: P1 must be a number or nan, got 'abc'"),
     ("QGC WPL 110\n0 1 6 16 1_0 0 0 0 1 2 3 1\n", "line 2: P1 must be a number or nan"),
@@ -245,14 +286,16 @@ def test_write_refuses_what_cannot_be_written(item, words):
 
 
 def test_save_and_load(tmp_path):
-    items = MF.helix_mission(geo.Home(47.1, 8.5, 400.0))
+    home = geo.Home(47.1, 8.5, 400.0)
+    items = MF.helix_mission(home)
     path = tmp_path / "helix.waypoints"
-    MF.save_wpl(path, items)
+    MF.save_wpl(path, items, home)
     assert all(same_item(a, b) for a, b in zip(items, MF.load_wpl(path), strict=True))
+    assert MF.load_text(path, MF.parse_wpl).home == home
     assert [p.name for p in tmp_path.iterdir()] == ["helix.waypoints"]   # no temporary left
     bad = tmp_path / "bad.waypoints"
-    bad.write_text("QGC WPL 110\n0 1 6 16 0 0 0 0 1 2 3\n")
-    with pytest.raises(ValueError, match=r"bad\.waypoints: line 2: expected 12 fields"):
+    bad.write_text("QGC WPL 110\n0 1 0 16 0 0 0 0 1 2 3 1\n1 0 6 16 0 0 0 0 1 2 3\n")
+    with pytest.raises(ValueError, match=r"bad\.waypoints: line 3: expected 12 fields"):
         MF.load_wpl(bad)
 
 
@@ -273,10 +316,14 @@ def test_pymavlink_reads_our_file(tmp_path, form):
     home = geo.Home(47.1, 8.5, 400.0)
     items = MF.helix_mission(home, form=form, direction=-1)
     path = tmp_path / "helix.waypoints"
-    MF.save_wpl(path, items)
+    MF.save_wpl(path, items, home)
     loader = mavwp.MAVWPLoader()
-    assert loader.load(str(path)) == len(items)
-    for i, it in enumerate(items):
+    # pymavlink (MAVProxy's `wp load`) keeps every row: the home row is its waypoint 0.
+    assert loader.load(str(path)) == len(items) + 1
+    w = loader.wp(0)
+    assert (w.seq, w.current, w.command, w.frame) == (0, 1, 16, 0)
+    assert (w.x, w.y, w.z) == pytest.approx((47.1, 8.5, 400.0))
+    for i, it in enumerate(items, start=1):
         w = loader.wp(i)
         assert (w.seq, w.command, w.frame, w.autocontinue) == (i, it.command, it.frame, 1)
         assert w.x == pytest.approx(it.x * 1e-7, abs=1e-7)
@@ -289,11 +336,12 @@ def test_we_read_pymavlinks_file(tmp_path):
     mavwp = _mavwp()
     items = MF.helix_mission(geo.Home(47.1, 8.5, 400.0), form="loiter")
     ours = tmp_path / "ours.waypoints"
-    MF.save_wpl(ours, items)
+    MF.save_wpl(ours, items, geo.Home(47.1, 8.5, 400.0))
     loader = mavwp.MAVWPLoader()
     loader.load(str(ours))
     theirs = tmp_path / "theirs.waypoints"
     loader.save(str(theirs))            # "%f": 6 decimals, about 11 cm of latitude
+    assert MF.load_text(theirs, MF.parse_wpl).home == geo.Home(47.1, 8.5, 400.0)
     back = MF.load_wpl(theirs)
     assert [it.command for it in back] == [it.command for it in items]
     for a, b in zip(items, back, strict=True):
@@ -323,6 +371,7 @@ def test_cli_writes_the_helix(tmp_path, capsys):
     assert "climb 1 m/s" in summary and "600 s" in summary
     expected = MF.helix_mission(geo.Home(47.1, 8.5, 400.0), turns=2.0, points_per_turn=12)
     assert all(same_item(a, b) for a, b in zip(expected, MF.load_wpl(out), strict=True))
+    assert MF.load_text(out, MF.parse_wpl).home == geo.Home(47.1, 8.5, 400.0)   # row 0
 
     out = tmp_path / "loiter.waypoints"
     assert airship("mission", "helix", "--form", "loiter", "--radius", "500", "--climb", "-1",

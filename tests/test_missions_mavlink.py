@@ -42,42 +42,61 @@ def assert_same_mission(got, want):
         assert same(a, b), (i, a, b)
 
 
-def test_mavproxy_wp_load_uploads_a_helix_file_and_wp_list_reads_it_back(rig, tmp_path):
+def test_a_helix_file_round_trips_through_mavproxy_wp_load_and_wp_save(rig, tmp_path):
     r = rig()
     items = mf.helix_mission(HOME, form="waypoints", turns=0.5, points_per_turn=12)
     path = tmp_path / "helix.waypoints"
-    mf.save_wpl(path, items)
+    mf.save_wpl(path, items, HOME)
+    rows = len(items) + 1   # row 0 is home
     mp = MavProxy(r.gcs_port, tmp_path / "mavproxy")
     try:
         mp.expect("Detected vehicle 1:1", 30)
         mp.expect("parameters", 30)
         mp.send(f"wp load {path}")
-        mp.expect(f"Loaded {len(items)} waypoints")
+        mp.expect(f"Loaded {rows} waypoints")
         mp.expect("Got MISSION_ACK: TYPE_MISSION: ACCEPTED")
         mp.send("wp list")
-        mp.expect(f"Requesting {len(items)} waypoints")
-        rows = [mp.expect(re.compile(r"^\s*\d+ \d+ -?\d+\.\d+ -?\d+\.\d+ ").match)
-                for _ in items]
+        mp.expect(f"Requesting {rows} waypoints")
+        listed = [mp.expect(re.compile(r"^\s*\d+ \d+ -?\d+\.\d+ -?\d+\.\d+ ").match)
+                  for _ in range(rows)]
+        back = tmp_path / "back.waypoints"
+        mp.send(f"wp save {back}")
+        mp.expect(f"Saved {rows} waypoints to {back}")
     finally:
         mp.close()
-    for row, it in zip(rows, items, strict=True):
+    for row, it in zip(listed, [mf.home_row(HOME), *items], strict=True):
         cmd, frame, lat, lon, alt = row.split()[:5]
         assert (int(cmd), int(frame)) == (it.command, it.frame)
         if it.is_nav:
             assert abs(float(lat) * 1e7 - it.x) < 0.5 and abs(float(lon) * 1e7 - it.y) < 0.5
             assert abs(float(alt) - it.z) < 1e-3
-    assert_same_mission(r.ground.mission_download(), items)
+    # MAVProxy uploads every row, the home row included: on this vehicle, whose item 0 is an
+    # ordinary item (docs/missions.md), the home row is item 0, a waypoint at home.
+    held = r.ground.mission_download()
+    assert_same_mission(held, [mf.home_row(HOME), *items])
+    # `wp save` writes item k as row k, so the file reads back with its home and every item
+    # (to the 6 decimals of MAVProxy's "%f": 11 cm of latitude).
+    got = mf.load_text(back, mf.parse_wpl)
+    assert got.home == HOME
+    assert [(it.command, it.frame) for it in got.items] == [(it.command, it.frame)
+                                                            for it in items]
+    for a, b in zip(got.items, items, strict=True):
+        assert abs(a.x - b.x) <= 5 and abs(a.y - b.y) <= 5 and a.z == pytest.approx(b.z)
+        assert all((math.isnan(u) and math.isnan(v)) or u == pytest.approx(v, abs=1e-6)
+                   for u, v in zip((a.param1, a.param2, a.param3, a.param4),
+                                   (b.param1, b.param2, b.param3, b.param4), strict=True))
 
 
 def test_the_airship_tools_upload_a_hand_written_file_and_download_it(rig, tmp_path):
     r = rig()
     text = ("QGC WPL 110\n"
-            "# the start of the paper's helix, written by hand with spaces\n"
-            "0 1 2 178 1 20 -1 0 0 0 0 1\n"
+            "# the start of the paper's helix, written by hand with spaces; row 0 is home\n"
+            "0 1 0 16 0 0 0 0 0 0 0 1\n"
+            "1 0 2 178 1 20 -1 0 0 0 0 1\n"
             "\n"
-            "1 0 6 16 0 0 0 0   0.00035930 -0.00044920 19960 1\n"
+            "2 0 6 16 0 0 0 0   0.00035930 -0.00044920 19960 1\n"
             "   # a loiter of one turn that climbs 300 m\n"
-            "2 0 6 18 1 0 954.93 0 0.00035930 0.00812910 20260 1\n")
+            "3 0 6 18 1 0 954.93 0 0.00035930 0.00812910 20260 1\n")
     src = tmp_path / "hand.waypoints"
     src.write_text(text)
     cli = [sys.executable, "-m", "gcs_tools.cli"]
@@ -91,6 +110,7 @@ def test_the_airship_tools_upload_a_hand_written_file_and_download_it(rig, tmp_p
                           text=True, timeout=60)
     assert down.returncode == 0, down.stderr
     assert_same_mission(mf.load_wpl(back), mf.read_wpl(text))
+    assert mf.load_text(back, mf.parse_wpl).home == HOME   # the vehicle's HOME_POSITION
     clear = subprocess.run(cli + ["mission", "clear"] + port, capture_output=True, text=True,
                            timeout=60)
     assert clear.returncode == 0 and r.ground.mission_download() == []

@@ -89,6 +89,23 @@ class MissionItem:
         return geo.local_from_global(self.x, self.y, int(round(alt * 1e3)), home)
 
 
+HOME_ROW_M = 1.5
+"""m: how near home an item 0 waypoint must be to be taken as the home row (a file's row 0 as
+MAVProxy uploads it, written with 6 decimals of a degree: 0.11 m)."""
+
+
+def is_home_row(mission: list, home: geo.Home) -> bool:
+    """Whether item 0 of ``mission`` is a home row rather than a first target: a NAV_WAYPOINT
+    within HOME_ROW_M of home, altitude included, with a position item after it. ArduPilot
+    takes item 0 as home and so do the QGC WPL files MAVProxy's ``wp load`` uploads row by
+    row; for an airship at altitude, flying to home on the ground first is never meant."""
+    if len(mission) < 2 or mission[0].command != NAV_WAYPOINT:
+        return False
+    if not any(it.is_nav for it in mission[1:]):
+        return False
+    return bool(np.linalg.norm(mission[0].ned(home)) < HOME_ROW_M)
+
+
 def item_at(p_n, home: geo.Home, command: int = NAV_WAYPOINT, relative: bool = True,
             **params) -> MissionItem:
     """A position item at NED ``p_n`` (m) about ``home``; ``params`` are param1..param4."""

@@ -1,14 +1,20 @@
 """Mission files (QGC WPL 110) and the paper's helix as a mission.
 
 File format ("QGC WPL 110"): a header line ``QGC WPL 110``, then
-one line per item with 12 TAB-separated columns::
+one line per row with 12 TAB-separated columns::
 
     INDEX CURRENT FRAME COMMAND P1 P2 P3 P4 X/LAT Y/LON Z/ALT AUTOCONTINUE
 
 Our choices, where the format leaves room:
 
-* Row 0 is an ordinary item, NOT home (the MAVLink mission protocol's rule, as in
-  :mod:`airship.mission.items`; ArduPilot and Mission Planner make row 0 home, we do not).
+* **Row 0 is home, the items are rows 1..N** (item k is row k + 1), the convention of
+  QGroundControl (which reads row 0 of a WPL 110 file as its planned home and uploads the rest),
+  Mission Planner and ArduPilot. Row 0 is written as a NAV_WAYPOINT in GLOBAL (frame 0, altitude
+  above mean sea level) at home with CURRENT 1; on reading it must be a NAV_WAYPOINT (or
+  command 0, Mission Planner's home) in a geodetic frame, and it is returned as the file's home,
+  never as an item. Over MAVLink the vehicle's item 0 stays an ordinary item
+  (:mod:`airship.mission.items`): the home row is a property of files. MAVProxy's ``wp load``
+  uploads every row, row 0 included, and ``wp save`` writes item k as row k (docs/missions.md).
   CURRENT is written 1 for row 0 and 0 otherwise, and ignored on reading (beyond being 0 or 1).
 * X/LAT and Y/LON are degrees in every frame (as MAVProxy and QGroundControl write them), written
   with 8 decimals from the items' degE7 integers, so they read back to the same integers. Z/ALT is
@@ -60,7 +66,7 @@ COLUMNS = ("INDEX", "CURRENT", "FRAME", "COMMAND", "P1", "P2", "P3", "P4", "X/LA
            "Z/ALT", "AUTOCONTINUE")
 
 # Frames whose X/Y are a latitude and longitude (checked against +-90 and +-180 deg on reading).
-_GEODETIC_FRAMES = {M.FRAME_GLOBAL, M.FRAME_GLOBAL_RELATIVE_ALT, M.FRAME_GLOBAL_INT,
+GEODETIC_FRAMES = {M.FRAME_GLOBAL, M.FRAME_GLOBAL_RELATIVE_ALT, M.FRAME_GLOBAL_INT,
                     M.FRAME_GLOBAL_RELATIVE_ALT_INT, M.FRAME_GLOBAL_TERRAIN_ALT,
                     M.FRAME_GLOBAL_TERRAIN_ALT_INT}
 
@@ -97,7 +103,7 @@ def _alt_text(z: float) -> str:
     return text if float(text) == z else repr(z)
 
 
-def _check_int(value, what: str, low: int, high: int) -> int:
+def check_int(value, what: str, low: int, high: int) -> int:
     try:
         v = operator.index(value)
     except TypeError:
@@ -107,13 +113,34 @@ def _check_int(value, what: str, low: int, high: int) -> int:
     return v
 
 
-def _item_line(index: int, it: M.MissionItem) -> str:
-    where = f"item {index}"
-    command = _check_int(it.command, f"{where}: command", 0, 65535)
-    frame = _check_int(it.frame, f"{where}: frame", 0, 255)
-    x = _check_int(it.x, f"{where}: x (degE7)", -geo.INT32_MAX, geo.INT32_MAX)
-    y = _check_int(it.y, f"{where}: y (degE7)", -geo.INT32_MAX, geo.INT32_MAX)
-    autocontinue = _check_int(it.autocontinue, f"{where}: autocontinue", 0, 1)
+@dataclasses.dataclass(frozen=True)
+class MissionFile:
+    """What a mission file holds: its ``home`` (None when the file names none: a WPL file
+    without rows, a .plan whose plannedHomePosition is null) and the mission ``items``, item 0
+    first (:mod:`airship.mission.plan` reads and writes .plan files into the same)."""
+
+    home: geo.Home | None
+    items: list[M.MissionItem]
+
+
+HOME_COMMANDS = (M.NAV_WAYPOINT, 0)
+"""Commands a WPL row 0 (home) may carry: NAV_WAYPOINT, or 0 as Mission Planner writes home
+(pymavlink's ``mavwp`` turns a command 0 in row 0 into NAV_WAYPOINT)."""
+
+
+def home_row(home: geo.Home) -> M.MissionItem:
+    """Home as WPL row 0 writes it: NAV_WAYPOINT in GLOBAL (altitude above mean sea level)."""
+    return M.MissionItem(command=M.NAV_WAYPOINT, frame=M.FRAME_GLOBAL,
+                         x=round(home.lat_deg * 1e7), y=round(home.lon_deg * 1e7),
+                         z=float(home.alt_m))
+
+
+def _item_line(row: int, it: M.MissionItem, where: str) -> str:
+    command = check_int(it.command, f"{where}: command", 0, 65535)
+    frame = check_int(it.frame, f"{where}: frame", 0, 255)
+    x = check_int(it.x, f"{where}: x (degE7)", -geo.INT32_MAX, geo.INT32_MAX)
+    y = check_int(it.y, f"{where}: y (degE7)", -geo.INT32_MAX, geo.INT32_MAX)
+    autocontinue = check_int(it.autocontinue, f"{where}: autocontinue", 0, 1)
     params = []
     for k in range(1, 5):
         p = float(getattr(it, f"param{k}"))
@@ -123,23 +150,24 @@ def _item_line(index: int, it: M.MissionItem) -> str:
     z = float(it.z)
     if not math.isfinite(z):
         raise ValueError(f"{where}: z (altitude) must be finite, got {z!r}")
-    cols = [str(index), "1" if index == 0 else "0", str(frame), str(command), *params,
+    cols = [str(row), "1" if row == 0 else "0", str(frame), str(command), *params,
             _deg_from_e7(x), _deg_from_e7(y), _alt_text(z), str(autocontinue)]
     return "\t".join(cols)
 
 
-def write_wpl(items: list[M.MissionItem]) -> str:
-    """The QGC WPL 110 text of ``items`` (row 0 is item 0, not home); ends with a newline."""
-    lines = [HEADER] + [_item_line(i, it) for i, it in enumerate(items)]
+def write_wpl(items: list[M.MissionItem], home: geo.Home = geo.HOME_ORIGIN) -> str:
+    """The QGC WPL 110 text of ``items``: row 0 ``home`` (default the HOME_* parameters'
+    defaults, 0, 0, 0), then item k as row k + 1; ends with a newline."""
+    lines = [HEADER, _item_line(0, home_row(home), "home")]
+    lines += [_item_line(k + 1, it, f"item {k}") for k, it in enumerate(items)]
     return "\n".join(lines) + "\n"
 
 
-def save_wpl(path, items: list[M.MissionItem]) -> None:
-    """Write ``items`` to ``path`` as QGC WPL 110, atomically (temporary file, then rename)."""
-    text = write_wpl(items)  # any ValueError before the file is touched
+def save_text(path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically (a temporary file beside it, then a rename)."""
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".wpl-", suffix=".tmp", dir=folder)
+    fd, tmp = tempfile.mkstemp(prefix=".mission-", suffix=".tmp", dir=folder)
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
             f.write(text)
@@ -150,6 +178,11 @@ def save_wpl(path, items: list[M.MissionItem]) -> None:
         except OSError:
             pass
         raise
+
+
+def save_wpl(path, items: list[M.MissionItem], home: geo.Home = geo.HOME_ORIGIN) -> None:
+    """Write ``items`` (and ``home`` as row 0) to ``path`` as QGC WPL 110, atomically."""
+    save_text(path, write_wpl(items, home))  # any ValueError before the file is touched
 
 
 # ---------------------------------------------------------------------------------------------
@@ -191,7 +224,7 @@ def _parse_item(fields: list[str], expected_index: int, where: str) -> M.Mission
               for t, c in zip(fields[4:8], COLUMNS[4:8], strict=True)]
     lat, lon, alt = (_parse_float(t, c, where, allow_nan=False)
                      for t, c in zip(fields[8:11], COLUMNS[8:11], strict=True))
-    if frame in _GEODETIC_FRAMES:
+    if frame in GEODETIC_FRAMES:
         if not -90.0 <= lat <= 90.0:
             raise ValueError(f"{where}: X/LAT must be within +-90 deg, got {fields[8]!r}")
         if not -180.0 <= lon <= 180.0:
@@ -208,11 +241,29 @@ def _parse_item(fields: list[str], expected_index: int, where: str) -> M.Mission
                          autocontinue=autocontinue)
 
 
-def read_wpl(text: str) -> list[M.MissionItem]:
-    """Items of a QGC WPL 110 text; :class:`ValueError` naming the line on any problem."""
+def _home_of(row: M.MissionItem, where: str) -> geo.Home:
+    """The home a WPL row 0 names; ValueError unless it is a home row."""
+    if row.command not in HOME_COMMANDS:
+        raise ValueError(
+            f"{where}: row 0 is home in QGC WPL 110 (the items start at row 1), so it must be "
+            f"a NAV_WAYPOINT (16) at home, got {M.command_label(row.command)}; a file whose "
+            "row 0 is its first item needs a home row before it (docs/missions.md)")
+    if row.frame not in GEODETIC_FRAMES:
+        raise ValueError(f"{where}: row 0 (home) must be in a geodetic frame (0, 3, 5, 6, 10 "
+                         f"or 11), got frame {row.frame}")
+    try:
+        return geo.Home(lat_deg=row.x / 1e7, lon_deg=row.y / 1e7, alt_m=row.z)
+    except ValueError as exc:
+        raise ValueError(f"{where}: row 0 (home): {exc}") from None
+
+
+def parse_wpl(text: str) -> MissionFile:
+    """Home (row 0) and items (rows 1..N) of a QGC WPL 110 text; :class:`ValueError` naming
+    the line on any problem. A text with the header and no rows has no home and no items."""
     if text.startswith("\ufeff"):  # a UTF-8 byte-order mark some Windows tools write
         text = text[1:]
-    items: list[M.MissionItem] = []
+    rows: list[M.MissionItem] = []
+    home = None
     header_seen = False
     lineno = 0
     for lineno, raw in enumerate(text.splitlines(), start=1):
@@ -229,23 +280,35 @@ def read_wpl(text: str) -> list[M.MissionItem]:
                 raise ValueError(f"{where}: expected the header {HEADER!r}, got {line[:40]!r}")
             header_seen = True
             continue
-        items.append(_parse_item(line.split(), len(items), where))
+        rows.append(_parse_item(line.split(), len(rows), where))
+        if len(rows) == 1:
+            home = _home_of(rows[0], where)
     if not header_seen:
         raise ValueError(f"line {lineno + 1}: no {HEADER!r} header (empty file)")
-    return items
+    return MissionFile(home=home, items=rows[1:])
 
 
-def load_wpl(path) -> list[M.MissionItem]:
-    """Items of the QGC WPL 110 file ``path``; ValueError messages start with the path (also
-    for a file that is not UTF-8 text)."""
+def read_wpl(text: str) -> list[M.MissionItem]:
+    """The items (rows 1..N) of a QGC WPL 110 text; row 0, home, is checked and left out."""
+    return parse_wpl(text).items
+
+
+def load_text(path, parse):
+    """``parse`` of the UTF-8 text of the file ``path``; ValueError messages start with the
+    path (also for a file that is not UTF-8 text)."""
     try:
         with open(path, encoding="utf-8") as f:
-            return read_wpl(f.read())
+            return parse(f.read())
     except UnicodeDecodeError as exc:
         raise ValueError(f"{os.fspath(path)}: not a text file (byte {exc.start} is not "
                          "UTF-8)") from None
     except ValueError as exc:
         raise ValueError(f"{os.fspath(path)}: {exc}") from None
+
+
+def load_wpl(path) -> list[M.MissionItem]:
+    """The items of the QGC WPL 110 file ``path`` (rows 1..N; row 0 is home)."""
+    return load_text(path, parse_wpl).items
 
 
 # ---------------------------------------------------------------------------------------------

@@ -33,7 +33,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from airship.mission.items import MissionItem
+from airship.mission.items import MissionItem, is_home_row
 from airship.mission.trajectory import Helix
 from airship.physics import frames
 from airship.physics.dynamics import A_EL, A_ER, A_RB, A_RU, A_TP, A_TS, N_ACT
@@ -166,16 +166,23 @@ class Vehicle:
         self.params = p
 
     def set_mission(self, items: list[MissionItem], current: int = 0) -> None:
-        """A new mission in force; AUTO flies it from the present position at once."""
+        """A new mission in force; AUTO flies it from the present position at once (from
+        item 1 when item 0 is a home row, :func:`airship.mission.items.is_home_row`)."""
         self.mission = list(items)
-        self.mission_current = current
+        self.mission_current = self._flown_from(current)
         if self.mode == AUTO and self.reference_kind == "mission":
             self._fresh_reference = True
+
+    def _flown_from(self, seq: int) -> int:
+        """``seq``, or 1 for 0 when item 0 is a home row: home is kept, not flown to."""
+        if seq == 0 and is_home_row(self.mission, modes.home_of(self.params)):
+            return 1
+        return seq
 
     def set_current(self, seq: int) -> bool:
         if not 0 <= seq < max(1, len(self.mission)):
             return False
-        self.mission_current = seq
+        self.mission_current = self._flown_from(seq)
         if self.mode == AUTO and self.reference_kind == "mission":
             self._fresh_reference = True
         return True

@@ -1,6 +1,7 @@
 """The ``airship mission`` command: mission files.
 
-Subcommands: ``helix`` (the paper's helix, eq. 66, as a QGC WPL 110 file). :func:`add_parser`
+Subcommands: ``helix`` (the paper's helix, eq. 66, as a mission file: a QGroundControl ``.plan``
+or QGC WPL 110 ``.waypoints``/``.txt``, by the extension of ``--out``). :func:`add_parser`
 returns the ``mission`` sub-subparsers so more subcommands (upload, download, clear) can be
 added; each sets its handler with ``set_defaults(func=...)``, called as ``args.func(args)``.
 Bad arguments exit with code 2 and a message that names the bad argument.
@@ -48,9 +49,11 @@ def add_parser(subparsers) -> argparse._SubParsersAction:
                               description=__doc__.splitlines()[0])
     msub = p.add_subparsers(dest="mission_command", required=True, metavar="SUBCOMMAND")
 
-    h = msub.add_parser("helix", help="the paper's helix (eq. 66) as a QGC WPL 110 file",
+    h = msub.add_parser("helix", help="the paper's helix (eq. 66) as a mission file",
                         description="Write the paper's helix, eq. (66), as a home-relative "
-                                    "QGC WPL 110 mission.")
+                                    "mission: a QGroundControl .plan, or QGC WPL 110 "
+                                    "(.waypoints, .txt; row 0 is home), by the extension of "
+                                    "--out.")
     h.add_argument("--speed", type=number("speed", 0.0, strict=True), default=20.0,
                    help="horizontal ground speed V_h, m/s (default 20)")
     turn = h.add_mutually_exclusive_group()
@@ -74,7 +77,8 @@ def add_parser(subparsers) -> argparse._SubParsersAction:
                         "(default waypoints)")
     h.add_argument("--home", type=_home, default=None, metavar="LAT,LON,ALT",
                    help="home: deg, deg, m above MSL (default 0,0,0)")
-    h.add_argument("--out", required=True, metavar="FILE", help="the .waypoints file to write")
+    h.add_argument("--out", required=True, metavar="FILE",
+                   help="the file to write: .plan, .waypoints or .txt")
     h.set_defaults(func=functools.partial(cmd_helix, parser=h))
     return msub
 
@@ -82,6 +86,7 @@ def add_parser(subparsers) -> argparse._SubParsersAction:
 def cmd_helix(args, parser: argparse.ArgumentParser | None = None) -> int:
     """Write the helix mission; print a one-line summary. Problems exit 2 via ``parser``."""
     from airship.mission import items as M
+    from airship.mission import plan as PF
     from airship.mission import wpl as MF
     from airship.mission.geodesy import Home
 
@@ -90,6 +95,10 @@ def cmd_helix(args, parser: argparse.ArgumentParser | None = None) -> int:
             parser.error(message)  # exits 2
         raise SystemExit(f"airship mission helix: error: {message}")
 
+    try:
+        PF.file_format(args.out)
+    except ValueError as exc:
+        return fail(f"argument --out: {exc}")
     direction = +1 if args.direction == "right" else -1
     home = args.home if args.home is not None else Home()
     try:
@@ -101,7 +110,7 @@ def cmd_helix(args, parser: argparse.ArgumentParser | None = None) -> int:
     except ValueError as exc:
         return fail(str(exc))
     try:
-        MF.save_wpl(args.out, items)
+        PF.save_mission(args.out, items, home)
     except OSError as exc:
         return fail(f"argument --out: cannot write {args.out!r}: {exc.strerror or exc}")
     nav = [it for it in items if it.is_nav]

@@ -4,8 +4,13 @@ Each talks MAVLink to a running autopilot through :class:`gcs_tools.ground.clien
 127.0.0.1:14555 plus 10 per instance, or ``--port``), so it works beside MAVProxy or
 QGroundControl. Exit codes: 0 done, 1 the vehicle refused or did not answer (the reason is
 printed), 2 bad arguments, found before anything is sent: an unknown parameter name (names are
-taken as typed, in any case, never stripped), a file that cannot be read, a mission file without
-items (unless ``--allow-empty``) or of more than the 65535 items MAVLink counts.
+taken as typed, in any case, never stripped), a file that cannot be read, a mission file of an
+unknown extension (``.plan``, ``.waypoints`` and ``.txt`` are known), without items (unless
+``--allow-empty``) or of more than the 65535 items MAVLink counts.
+
+Mission files are QGroundControl ``.plan`` or QGC WPL 110 by their extension
+(:mod:`airship.mission.plan`): the home they hold (WPL row 0, a plan's plannedHomePosition) is not
+uploaded, and ``download`` writes the vehicle's HOME_POSITION as the file's home.
 """
 
 from __future__ import annotations
@@ -57,15 +62,18 @@ def _run(fn):
     return wrapped
 
 
-def _tool(sub, name: str, help: str, run, *positionals: str):
-    """One subcommand: its positional arguments, the link's options, and what it runs; its
-    parser, for options of its own."""
+def _tool(sub, name: str, help: str, run, *positionals: tuple[str, str]):
+    """One subcommand: its positional arguments (name, help), the link's options, and what it
+    runs; its parser, for options of its own."""
     q = sub.add_parser(name, help=help)
-    for arg in positionals:
-        q.add_argument(arg)
+    for arg, text in positionals:
+        q.add_argument(arg, help=text)
     _link_args(q)
     q.set_defaults(func=_run(run))
     return q
+
+
+NAME = ("name", "a parameter's name (docs/parameters.md; any case)")
 
 
 def add_parsers(sub, mission_sub=None) -> None:
@@ -73,23 +81,27 @@ def add_parsers(sub, mission_sub=None) -> None:
     p = sub.add_parser("param", help="list, get, set, load or save the autopilot's parameters")
     psub = p.add_subparsers(dest="param_command", required=True, metavar="SUBCOMMAND")
     _tool(psub, "list", "every parameter as NAME VALUE", cmd_param_list)
-    _tool(psub, "get", "one parameter's value", cmd_param_get, "name")
+    _tool(psub, "get", "one parameter's value", cmd_param_get, NAME)
     _tool(psub, "set", "set one parameter (PARAM_SET; the value in force is echoed)",
-          cmd_param_set, "name", "value")
+          cmd_param_set, NAME, ("value", "the new value (a number)"))
     _tool(psub, "load", "set every parameter of a NAME VALUE file (.parm)", cmd_param_load,
-          "file")
-    _tool(psub, "save", "write every parameter to a NAME VALUE file", cmd_param_save, "file")
+          ("file", "a NAME VALUE file, one parameter a line"))
+    _tool(psub, "save", "write every parameter to a NAME VALUE file", cmd_param_save,
+          ("file", "the file to write"))
     for name, on in (("arm", True), ("disarm", False)):
         _tool(sub, name, f"{name} the vehicle (COMMAND_LONG ARM_DISARM)",
               lambda a, on=on: cmd_arm(a, on))
-    _tool(sub, "mode", "switch flight mode (MANUAL, HOLD, AUTO)", cmd_mode, "name")
+    _tool(sub, "mode", "switch flight mode (MANUAL, HOLD, AUTO)", cmd_mode,
+          ("name", "MANUAL, HOLD or AUTO"))
     if mission_sub is not None:
-        up = _tool(mission_sub, "upload", "upload a QGC WPL 110 file", cmd_mission_upload,
-                   "file")
+        up = _tool(mission_sub, "upload", "upload a mission file (.plan, or QGC WPL 110 "
+                   ".waypoints/.txt; its home is not uploaded)", cmd_mission_upload,
+                   ("file", "the mission file: .plan, .waypoints or .txt"))
         up.add_argument("--allow-empty", action="store_true",
                         help="upload a file without items (clears the mission)")
-        _tool(mission_sub, "download", "download the mission to a WPL file",
-              cmd_mission_download, "file")
+        _tool(mission_sub, "download", "download the mission to a file (.plan, .waypoints or "
+              ".txt), with the vehicle's home", cmd_mission_download,
+              ("file", "the file to write: .plan, .waypoints or .txt"))
         _tool(mission_sub, "clear", "clear the mission", cmd_mission_clear)
 
 
@@ -217,11 +229,11 @@ MISSION_RESULTS = {v: k.removeprefix("MAV_MISSION_") for k, v in vars(d).items()
 
 
 def cmd_mission_upload(args) -> int:
-    from airship.mission.wpl import load_wpl
+    from airship.mission.plan import load_mission
     from gcs_tools.ground.client import MAX_MISSION_ITEMS
 
     try:
-        items = load_wpl(args.file)
+        items = load_mission(args.file).items
     except (OSError, ValueError) as exc:
         return _fail(str(exc), 2)
     if not items and not args.allow_empty:
@@ -241,16 +253,35 @@ def cmd_mission_upload(args) -> int:
     return 0
 
 
-def cmd_mission_download(args) -> int:
-    from airship.mission.wpl import save_wpl
+def _home_position(g, timeout: float):
+    """The vehicle's home from HOME_POSITION (degE7 and mm), asked with REQUEST_MESSAGE."""
+    from airship.mission.geodesy import Home
 
+    m = g.wait("HOME_POSITION", None, timeout,
+               poke=lambda: g.send(d.MAVLink_command_long_message(
+                   1, 1, d.MAV_CMD_REQUEST_MESSAGE, 0, float(d.MAVLINK_MSG_ID_HOME_POSITION),
+                   0, 0, 0, 0, 0, 0)))
+    return Home(lat_deg=m.latitude / 1e7, lon_deg=m.longitude / 1e7, alt_m=m.altitude / 1e3)
+
+
+def cmd_mission_download(args) -> int:
+    from airship.mission.plan import file_format, save_mission
+
+    try:
+        file_format(args.file)
+    except ValueError as exc:
+        return _fail(str(exc), 2)
     with _client(args) as g:
         items = g.mission_download(args.timeout)
+        home = _home_position(g, args.timeout)
     try:
-        save_wpl(args.file, items)
+        save_mission(args.file, items, home)
     except OSError as exc:
         return _fail(f"cannot write {args.file}: {exc.strerror}", 2)
-    print(f"downloaded {len(items)} items to {args.file}")
+    except ValueError as exc:
+        return _fail(f"cannot write {args.file}: {exc}")
+    print(f"downloaded {len(items)} items to {args.file} (home {home.lat_deg:.7f}, "
+          f"{home.lon_deg:.7f}, {home.alt_m:g} m)")
     return 0
 
 

@@ -72,7 +72,7 @@ def run_fly(scenario: str, controller: str, vehicle: str = "paper-dt", duration:
     # the flight (braking from 20 m/s at MIS_ACC_LON takes 400 s and 4 km).
     items = missionfile.helix_mission(home, form=form, turns=math.ceil(duration / 300.0) + 1)
     mission_path = outdir / "helix.waypoints"
-    missionfile.save_wpl(mission_path, items)
+    missionfile.save_wpl(mission_path, items, home)
 
     sitl_args = ["--speedup", repr(speedup)] if speedup else []
     if seed is not None:
