@@ -195,8 +195,10 @@ def flight_kernels() -> tuple:
     the HIL framing."""
     from airship.io import hil_wire
     from autopilot.control.core import tick
+    from autopilot.link import sanity
 
-    return tick, hil_wire.decode_sensor_frames, hil_wire.encode_actuator_frame
+    return (tick, hil_wire.decode_sensor_frames, hil_wire.encode_actuator_frame,
+            sanity.sensor_fault)
 
 
 def cache_is_cold(kernels) -> bool:
@@ -229,6 +231,7 @@ def warm_up(vehicle: Vehicle) -> None:
     from airship.mission.trajectory import Helix
     from autopilot.control.core import AutopilotCore
     from autopilot.control.reference import MissionReference
+    from autopilot.link import sanity
 
     x = S.State(p_n=(0.0, 0.0, -20000.0), euler=(0.0, 0.0, 0.0), v_b=(18.0, 0.0, 0.0),
                 w_b=(0.0, 0.0, 0.0)).pack()
@@ -236,7 +239,9 @@ def warm_up(vehicle: Vehicle) -> None:
         mav.encode_sensors(0, x[S.PN], x[S.QUAT], x[S.VB], x[S.WB], 18.0, 0.0, 0.0))
     wire = hil_wire.ActuatorLink(mav.Codec(1, 1), vehicle.profile)
     core = AutopilotCore(vehicle.profile, vehicle.params, Helix())
-    wire.answer(0, core.step(wire.measurement(sensors)), True, False, 10000)
+    m = wire.measurement(sensors)
+    sanity.sensor_fault(m.values, -1.0)
+    wire.answer(0, core.step(m), True, False, 10000)
     frames.wrap_angles(core.last.eta - core.last.eta_d)
     home = geodesy.Home()
     MissionReference(wpl.helix_mission(home, turns=0.25), home, 0.0, x[S.PN]).sample(1.0)

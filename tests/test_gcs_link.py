@@ -180,6 +180,7 @@ def test_the_loop_hands_what_a_tick_says_to_the_ground_stations():
     loop = Autopilot(v, gcs, hil_port, sitl_port)
     sitl = mav.Codec(src_system=1, src_component=2)
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx.bind(("127.0.0.1", sitl_port))  # the HIL link hears the SITL's port only
     try:
         g.pump(0.05)                 # the station speaks first (its heartbeat)
         gcs.poll()

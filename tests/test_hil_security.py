@@ -123,3 +123,76 @@ def test_a_port_in_use_is_refused_and_strangers_are_counted():
         stranger.close()
     finally:
         link.close()
+
+
+def _answered(sock, tu: int, codec, timeout: float = 0.5) -> bool:
+    """Whether an answer for ``tu`` comes within ``timeout`` s (others are skipped)."""
+    import time
+
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        sock.settimeout(max(1e-3, end - time.monotonic()))
+        try:
+            data = sock.recv(65536)
+        except (TimeoutError, socket.timeout):
+            return False
+        except ConnectionRefusedError:  # the autopilot's port is not open yet
+            time.sleep(0.05)
+            continue
+        for msg in codec.decode(data):
+            if msg.get_type() == "HIL_ACTUATOR_CONTROLS" and msg.time_usec == tu:
+                return True
+    return False
+
+
+def test_the_peer_sensor_datagrams_an_airship_cannot_have_are_refused(tmp_path):
+    """From the SITL's own port: non-physical values and leaps in time are refused, counted
+    and not answered; a run of datagrams on a new clock is taken; time back to 0 is a new
+    simulation."""
+    sitl_port, hil_port = free_udp_ports(2)
+    autopilot = subprocess.Popen(
+        [sys.executable, "-m", "autopilot", "--sitl-port", str(sitl_port), "--hil-port",
+         str(hil_port), "--idle-timeout", "3", "--telemetry", "off", "--state-dir",
+         str(tmp_path / "state")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    sitl = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sitl.bind(("127.0.0.1", sitl_port))
+    sitl.connect(("127.0.0.1", hil_port))
+    enc = mav.Codec(1, mav.dialect.MAV_COMP_ID_USER1)
+    dec = mav.Codec(255, 190)
+
+    def send(t, p=(0.0, 0.0, -20000.0), q=(1.0, 0.0, 0.0, 0.0), airspeed=18.0):
+        tu = mav.usec(t)
+        sitl.send(enc.encode_datagram(mav.encode_sensors(
+            tu, p, q, (18.0, 0.0, 0.0), (0.0, 0.0, 0.0), airspeed, 0.0, 0.0)))
+        return tu
+
+    try:
+        import time
+
+        deadline = time.monotonic() + 60
+        while not _answered(sitl, send(0.0), dec, 0.3):  # the autopilot is up
+            assert time.monotonic() < deadline and autopilot.poll() is None
+        for k in range(1, 301):
+            assert _answered(sitl, send(k * 0.01), dec)
+        bad = [dict(p=(5e7, 0.0, -20000.0)), dict(q=(0.0, 0.0, 0.0, 0.0)),
+               dict(airspeed=1e6)]
+        for kw in bad:
+            assert not _answered(sitl, send(3.0, **kw), dec, 0.3), kw
+        assert not _answered(sitl, send(1003.0), dec, 0.3)  # a leap ahead
+        assert not _answered(sitl, send(2.0), dec, 0.3)  # back, not to a new start
+        assert _answered(sitl, send(3.01), dec)  # the flight goes on
+        # a clock moved for good: refused until RUN_ACCEPT in a row, then taken
+        from autopilot.link.sanity import RUN_ACCEPT
+
+        got = [_answered(sitl, send(500.0 + 0.01 * k), dec, 0.01 if k < RUN_ACCEPT - 1 else 1.0)
+               for k in range(RUN_ACCEPT)]
+        assert not any(got[:-1]) and got[-1]
+        assert _answered(sitl, send(0.0), dec)  # time back to the start: a new simulation
+    finally:
+        sitl.close()
+        out, err = autopilot.communicate(timeout=60)
+    refused = json.loads(out)["refused"]
+    assert refused == {"a position out of range": 1, "a quaternion far from unit": 1,
+                       "a speed out of range": 1, "a leap ahead in time": RUN_ACCEPT,
+                       "time going back": 1}, refused
+    assert "Traceback" not in err

@@ -24,7 +24,10 @@ The SITL link is watched on the wall clock: quiet for FS_TIMEOUT s, the vehicle 
 failsafe (STATUSTEXT, HEARTBEAT state CRITICAL); the next sensor packet ends it. The HIL socket
 is connected to the SITL's port (:class:`airship.io.udp.PeerSocket`): no one else's datagram
 reaches the loop; strangers' datagrams are counted (``hil_strangers`` in the timing topic and
-the loop's summary) and reported by STATUSTEXT at most every STRANGERS_SAY_S s.
+the loop's summary) and reported by STATUSTEXT at most every STRANGERS_SAY_S s. Sensor
+datagrams with values no airship has or a leap in time are refused, counted by reason
+(``refused``, ``hil_refused``), reported the same way and not answered
+(:mod:`autopilot.link.sanity`); only time going back to the start is a new simulation.
 """
 
 from __future__ import annotations
@@ -40,6 +43,7 @@ from airship.io import hil_wire, udp
 from airship.io import mavlink as mav
 from autopilot.control.core import Measurement
 from autopilot.flight.scheduler import ControlSchedule
+from autopilot.link import sanity
 from autopilot.flight.vehicle import MODES, Say, Severity, Vehicle
 
 
@@ -70,6 +74,7 @@ class LoopStats:
         self.holds = 0
         self.repeats = 0
         self.overruns = 0
+        self.refused: dict[str, int] = {}  # sensor datagrams refused, by reason
 
     @staticmethod
     def _pct(values, q) -> float:
@@ -77,7 +82,7 @@ class LoopStats:
 
     def summary(self) -> dict:
         out = {"ticks": self.ticks, "holds": self.holds, "repeats": self.repeats,
-               "overruns": self.overruns,
+               "overruns": self.overruns, "refused": dict(self.refused),
                "cycle_us_p50": self._pct(self.cycle_us, 50),
                "cycle_us_p99": self._pct(self.cycle_us, 99),
                "cycle_us_max": max(self.cycle_us, default=0.0)}
@@ -107,6 +112,10 @@ class Autopilot:
         self._strangers_said = 0
         self._strangers_wall = 0.0
         self._strangers_watched = 0.0
+        self._last_t = -1.0  # s, the last sensor datagram taken (-1: none yet)
+        self._time_run = sanity.TimeRun()
+        self._refused_said = 0
+        self._refused_wall = 0.0
         self.stats = LoopStats()
         self.last_tu: int | None = None
         self.last_armed = False
@@ -127,6 +136,25 @@ class Autopilot:
             self.sock.send(datagram)
         except OSError:  # the SITL's port refused an earlier one: not there (any more)
             pass
+
+    def _refused(self, fault: int, m: Measurement, now_wall: float) -> bool:
+        """Count a sensor datagram refused for ``fault`` and say so (at most every
+        STRANGERS_SAY_S s); True when it is taken after all: a run of them refused for their
+        time alone means the SITL's clock has moved for good (autopilot.link.sanity)."""
+        reason = sanity.REASONS[fault]
+        if fault in (sanity.LEAP, sanity.BACK) and self._time_run.take(m.t):
+            self._say((Say(Severity.WARNING,
+                           f"HIL: SITL time moved from {self._last_t:.2f} to {m.t:.2f} s "
+                           f"for {sanity.RUN_ACCEPT} datagrams: taken"),))
+            return True
+        self.stats.refused[reason] = self.stats.refused.get(reason, 0) + 1
+        n = sum(self.stats.refused.values())
+        if n > self._refused_said and now_wall - self._refused_wall >= STRANGERS_SAY_S:
+            self._say((Say(Severity.WARNING,
+                           f"HIL: {n - self._refused_said} sensor datagrams refused "
+                           f"(last: {reason} at t = {m.t:.6g} s)"),))
+            self._refused_said, self._refused_wall = n, now_wall
+        return False
 
     def _watch_strangers(self, now_wall: float) -> None:
         """Count the datagrams strangers sent to the HIL port; say so (STATUSTEXT to every
@@ -187,7 +215,8 @@ class Autopilot:
         last = s.cycle_us[-1] if s.cycle_us else 0.0
         return {"ticks": s.ticks, "holds": s.holds, "overruns": s.overruns, "cycle_us": last,
                 "jitter_us": s.jitter_us[-1] if s.jitter_us else 0.0,
-                "hil_strangers": self.link_socket.strangers}
+                "hil_strangers": self.link_socket.strangers,
+                "hil_refused": sum(s.refused.values())}
 
     def _reply(self, tu: int, cmd) -> None:
         period_us = int(round(1e6 / self.vehicle.params["SCHED_CTRL_HZ"]))
@@ -211,6 +240,11 @@ class Autopilot:
             m = self.wire.measurement(data)
             if m is None:
                 continue
+            fault = sanity.sensor_fault(m.values, self._last_t)
+            if fault != sanity.OK and not self._refused(fault, m, now_wall):
+                continue
+            self._time_run.clear()
+            self._last_t = m.t
             self._link_alive(now_wall)
             tu = mav.usec(m.t)
             if self.realtime:
