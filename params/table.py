@@ -33,6 +33,8 @@ class Param:
             num = float(value)
         except (TypeError, ValueError):
             raise ValueError(f"{self.name}: {value!r} is not a number") from None
+        except OverflowError:
+            raise ValueError(f"{self.name}: {value!r} is beyond a float") from None
         if math.isnan(num) or math.isinf(num):
             raise ValueError(f"{self.name}: {value!r} is not finite")
         if self.kind is int and num != int(num):

@@ -37,6 +37,7 @@ from airship.physics.state import Measurement
 
 _D = mav.dialect
 _MAX_FRAMES = 16  # frames one datagram may hold on the fast path
+_I64 = 2**63  # times from here on take the general path (the kernels count in int64)
 _SIZES = {"B": 1, "b": 1, "h": 2, "H": 2, "i": 4, "I": 4, "f": 4, "Q": 8, "q": 8, "d": 8}
 
 
@@ -288,6 +289,8 @@ def decode_sensor_frames(buf, n, out, hdr):
         if msgid == ODO_ID:
             if pl[ODO_FRAME] == FRAME_LOCAL_NED and pl[ODO_CHILD] == FRAME_BODY_FRD:
                 t_odo = _get_uint(pl, ODO_T, 8)
+                if t_odo < 0:
+                    return -1  # beyond int64: the general path decodes it
                 for i in range(13):
                     w[i] = _get_f32(pl, ODO_X + 4 * i, f4, b4)
                 have |= 1
@@ -377,7 +380,7 @@ def decode_actuator_frames(buf, n, act, info, scales, hdr):
             else:
                 act[i] = (1.0 if c > 1.0 else (-1.0 if c < -1.0 else c)) * scales[i]
         v = _get_f32(pl, ACT_CONTROLS + 4 * NEXT_CHANNEL, f4, b4)
-        info[1] = int(v) if 0.0 < v < 2.0**24 else 0
+        info[1] = f4.view(np.int32)[0] if 0.0 < v < 2.0**24 else 0  # the float32's bits
         info[2] = int(pl[ACT_MODE])
         found = True
     info[3] = stale
@@ -425,7 +428,7 @@ class SensorLink(_Link):
         """The sensor datagram of the sample ``v`` (``S_*`` layout) at ``tu`` us."""
         c, h = self.codec, self.home
         n = encode_sensor_frames(self.buf, v, tu, c.next_seq, c.src_system, c.src_component,
-                                 h.lat_deg, h.lon_deg, h.alt_m)
+                                 h.lat_deg, h.lon_deg, h.alt_m) if 0 <= tu < _I64 else 0
         if n == 0:  # the general path raises with the reason
             m = Measurement.of(v)
             return c.encode_datagram(mav.encode_sensors(tu, m.p_n, m.q, m.v_b, m.w_b,
@@ -438,15 +441,16 @@ class SensorLink(_Link):
         answer ``tu``; act is None when none does."""
         b = np.frombuffer(data, np.uint8)
         info = self.info
-        info[0] = tu
+        info[0] = tu if 0 <= tu < _I64 else -1
         act = np.empty(N_ACT)
-        k = decode_actuator_frames(b, b.size, act, info, self.scales, self.hdr)
+        k = decode_actuator_frames(b, b.size, act, info, self.scales, self.hdr) if \
+            info[0] >= 0 else -1
         if k != -1:
             self._received(k if k >= 0 else -k - 2)
             if k < 0:
                 return None, 0.0, False, int(info[3])
-            return act, info[1] * 1e-6, bool(info[2] & mav.MAV_MODE_FLAG_SAFETY_ARMED), \
-                int(info[3])
+            period = float(np.int32(info[1]).view(np.float32)) * 1e-6
+            return act, period, bool(info[2] & mav.MAV_MODE_FLAG_SAFETY_ARMED), int(info[3])
         out, stale = (None, 0.0, False), 0
         for msg in self.codec.decode(data):  # the general path: the first answer counts
             if msg.get_msgId() != mav.MSG_ID_HIL_ACTUATOR_CONTROLS:
@@ -485,7 +489,7 @@ class ActuatorLink(_Link):
         c = self.codec
         a = np.asarray(cmd, dtype=np.float64)
         n = 0
-        if a.shape == (N_ACT,) and 0 <= tu <= mav.TIME_USEC_MAX and \
+        if a.shape == (N_ACT,) and 0 <= tu < _I64 and \
                 isinstance(period_us, int) and 0 <= period_us < 2**24:
             n = encode_actuator_frame(self.buf, a, self.scales, tu, mode, flags, period_us,
                                       c.next_seq, c.src_system, c.src_component)

@@ -88,7 +88,9 @@ def load(path: str | os.PathLike, fmt: str):
         raise StoreError(f"{path}: cannot read ({exc.strerror})") from None
     try:
         doc = json.loads(raw)
-    except (UnicodeDecodeError, json.JSONDecodeError):
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError, ValueError):
+        # ValueError: an integer literal longer than Python converts; RecursionError: nesting
+        # deeper than the parser goes. Neither is a store.
         raise StoreError(f"{path}: not a complete store file (truncated or corrupt)") from None
     if not isinstance(doc, dict) or doc.get("format") != fmt:
         raise StoreError(f"{path}: not a {fmt} store")
@@ -217,7 +219,10 @@ def mission_from_data(data) -> tuple[list[MissionItem], int]:
                 v = _FLOAT_TEXT.get(v, v) if isinstance(v, str) else v
                 if isinstance(v, bool) or not isinstance(v, (int, float)):
                     raise bad(f"item {k}: {name} is not a number")
-                v = float(v)
+                try:
+                    v = float(v)
+                except OverflowError:
+                    raise bad(f"item {k}: {name} is beyond a float") from None
             elif isinstance(v, bool) or not isinstance(v, int):
                 raise bad(f"item {k}: {name} is not an integer")
             vals.append(v)
