@@ -142,6 +142,7 @@ def _figure(spec, group, path: str, title: str) -> None:
             data.append(v or [math.nan])
             names.append(c)
         ax.boxplot(data, tick_labels=names, showfliers=True)
+        ax.set_yscale("log")  # errors of centimetres and of tens of metres side by side
         ax.set_title(labels(spec)[key], fontsize=9)
         ax.tick_params(axis="x", labelrotation=45, labelsize=8)
         ax.grid(True, axis="y", alpha=0.3)
