@@ -7,7 +7,9 @@
 - ``wire``: the MAVLink HIL paths, full (encode, frame, decode) and fast (the float32 rounding
   the in-process loop applies), for sensors and actuators;
 - ``reference``: one ``sample(t)`` of the analytic helix and of the mission reference of the
-  same helix as 36 waypoints per turn.
+  same helix as 36 waypoints per turn;
+- ``hil_protection``: what the HIL link's default protection costs per exchange (the sanity
+  check of a sensor datagram, and the count of strangers' datagrams amortised).
 
 Medians of repeated runs; timings are noisy on a shared machine, so compare figures of one run.
 """
@@ -124,6 +126,30 @@ def reference_bench(n: int = 20000) -> dict:
             "mission_items": len(items), "mission_segments": len(ref.segments())}
 
 
+def protection_bench() -> dict:
+    """What the HIL link's default protection costs per exchange: the sanity check of a sensor
+    datagram (:func:`autopilot.link.sanity.sensor_fault`) and one count of strangers'
+    datagrams with none waiting (:meth:`airship.io.udp.PeerSocket.drain`, done every 0.2 s of
+    wall time by the autopilot and every 100 plant steps by the SITL; the connected socket
+    itself costs nothing: the kernel filters)."""
+    from airship.io.udp import PeerSocket
+    from autopilot.link import sanity
+    from gcs_tools.rig import free_udp_ports
+
+    v = measure(Plant(V.PAPER_DT, get_scenario("I").env, get_scenario("I").x0)).values
+    sanity.sensor_fault(v, 0.0)
+    a, b = free_udp_ports(2)
+    link = PeerSocket(a, b)
+    try:
+        n = 2000
+        check = _per_call_us([lambda: sanity.sensor_fault(v, 0.0)] * n)
+        drain = _per_call_us([link.drain] * n)
+    finally:
+        link.close()
+    return {"sanity_check_us": round(check, 3), "drain_empty_us": round(drain, 3),
+            "per_exchange_us": round(check + drain / 100.0, 3), "target_per_exchange_us": 10.0}
+
+
 def parts_bench() -> dict:
     return {"allocation": allocation_bench(), "wire": wire_bench(),
-            "reference": reference_bench()}
+            "reference": reference_bench(), "hil_protection": protection_bench()}
