@@ -149,6 +149,11 @@ TABLE: tuple[Param, ...] = (
     # Failsafe.
     _p("FS_TIMEOUT", float, "s", 0.1, 60.0, 2.0,
        "SITL link quiet this long (wall clock): failsafe, STATUSTEXT, recovery when back"),
+    _p("FS_GCS_ENABLE", int, "", 0, 3, 0,
+       "ground-station loss, while armed: 0 nothing, 1 HOLD, 2 continue AUTO (else HOLD), "
+       "3 disarm (the airship drifts)"),
+    _p("FS_GCS_TIMEOUT", float, "s", 1.0, 120.0, 5.0,
+       "no ground station heard this long (wall clock): the FS_GCS_ENABLE action"),
 )
 
 BY_NAME: dict[str, Param] = {p.name: p for p in TABLE}

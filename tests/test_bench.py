@@ -6,6 +6,7 @@ import pytest
 
 from gcs_tools.studies import bench, bench_pair
 from gcs_tools.rig import last_json
+from params import table
 
 
 def test_last_json_takes_the_stats_line():
@@ -44,7 +45,7 @@ def test_the_loopback_floor_is_measured_against_a_real_echo_process():
 
 def test_setup_sets_every_parameter_and_the_39_item_mission(tmp_path):
     out = bench_pair.setup_bench(workdir=tmp_path)
-    assert out["parameters"] == 61 and out["mission_items"] == 39
+    assert out["parameters"] == len(table.TABLE) and out["mission_items"] == 39
     assert 0.0 < out["parameters_s"] < out["total_s"]
 
 

@@ -46,6 +46,7 @@ MODES = {0: "LAND", 1: "MANUAL", 2: "VELOCITY", 3: "LOITER", 4: "RTL", 5: "AUTO"
 MODE_NUMBERS = {name: num for num, name in MODES.items()}
 MANUAL, AUTO, HOLD = MODE_NUMBERS["MANUAL"], MODE_NUMBERS["AUTO"], MODE_NUMBERS["HOLD"]
 FLOWN = (MANUAL, AUTO, HOLD)
+FS_GCS_OFF, FS_GCS_HOLD, FS_GCS_CONTINUE, FS_GCS_DISARM = range(4)  # FS_GCS_ENABLE
 REFERENCES = ("mission", "helix")
 
 
@@ -114,6 +115,8 @@ class Vehicle:
         self.mode = HOLD
         self.armed = False
         self.failsafe = False
+        self.gcs_lost = False  # the ground-station-loss failsafe (gcs_quiet)
+        self.gcs_lost_at: float | None = None  # s of simulated time it was last entered
         self.manual = np.zeros(N_ACT)
         self.cmd = np.zeros(N_ACT)
         self.arm_at_first_data = arm_at_first_data
@@ -206,6 +209,27 @@ class Vehicle:
             return ()
         self.failsafe = on
         return (Say(Severity.CRITICAL if on else Severity.NOTICE, text),)
+
+    def gcs_quiet(self, quiet_s: float) -> tuple[Say, ...]:
+        """No ground station heard for ``quiet_s`` s: enter the ground-station-loss failsafe
+        when armed and it is beyond FS_GCS_TIMEOUT (FS_GCS_ENABLE's action, once), leave it
+        when a station is heard again (the mode stays, as ArduPilot's does)."""
+        p = self.params
+        lost = quiet_s > p["FS_GCS_TIMEOUT"]
+        if not lost and self.gcs_lost:
+            self.gcs_lost = False
+            return (Say(Severity.NOTICE, "Ground station back: GCS failsafe cleared"),)
+        if not lost or self.gcs_lost or not self.armed or p["FS_GCS_ENABLE"] == FS_GCS_OFF:
+            return ()
+        self.gcs_lost = True
+        self.gcs_lost_at = self.measurement.t if self.measurement is not None else 0.0
+        action = int(p["FS_GCS_ENABLE"])
+        said = (Say(Severity.CRITICAL, f"Failsafe: no ground station for {quiet_s:.1f} s"),)
+        if action == FS_GCS_DISARM:
+            return said + self.disarm().said
+        if action == FS_GCS_CONTINUE and self.mode == AUTO:
+            return said + (Say(Severity.WARNING, "GCS failsafe: continuing the mission"),)
+        return said + self.set_mode(HOLD).said
 
     def new_simulation(self, t: float) -> tuple[Say, ...]:
         """The simulation started again (its time went back to ``t``): a new flight, which

@@ -418,7 +418,7 @@ class GcsLink:
         v = self.vehicle
         m, log = v.measurement, v.log
         if mid == d.MAVLINK_MSG_ID_HEARTBEAT:
-            status = (d.MAV_STATE_CRITICAL if v.failsafe else
+            status = (d.MAV_STATE_CRITICAL if v.failsafe or v.gcs_lost else
                       d.MAV_STATE_ACTIVE if v.armed else d.MAV_STATE_STANDBY)
             return mav.heartbeat(v.mode, v.armed, status)
         if mid == d.MAVLINK_MSG_ID_AUTOPILOT_VERSION:

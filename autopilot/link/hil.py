@@ -51,6 +51,7 @@ SPIN_S = float(os.environ.get("AIRSHIP_SPIN_S", "0.002"))  # s polled before sle
 STATUS_REPEAT_S = 1.0  # s of wall time between repeats of an unchanged status topic
 STRANGERS_SAY_S = 10.0  # s of wall time between reports of strangers' datagrams
 WATCH_S = 0.2  # s of wall time between counts of strangers' datagrams
+GCS_CHECK_S = 0.005  # s of wall time between checks of the ground-station-loss failsafe
 
 
 def _spin_ready(sock, seconds: float) -> bool:
@@ -113,6 +114,8 @@ class Autopilot:
         self._strangers_wall = 0.0
         self._strangers_watched = 0.0
         self._last_t = -1.0  # s, the last sensor datagram taken (-1: none yet)
+        self._gcs_last: float | None = None  # wall clock: the last word from any station
+        self._gcs_check = 0.0
         self._time_run = sanity.TimeRun()
         self._refused_said = 0
         self._refused_wall = 0.0
@@ -136,6 +139,15 @@ class Autopilot:
             self.sock.send(datagram)
         except OSError:  # the SITL's port refused an earlier one: not there (any more)
             pass
+
+    def _watch_gcs(self, now_wall: float) -> None:
+        """The ground-station-loss failsafe: how long since any station was heard (wall
+        clock, as the stations' heartbeats go), checked every GCS_CHECK_S."""
+        self._gcs_check = now_wall + GCS_CHECK_S
+        if self.gcs.heard:
+            self._gcs_last = max(self.gcs.heard.values())
+        if self._gcs_last is not None:
+            self._say(self.vehicle.gcs_quiet(now_wall - self._gcs_last))
 
     def _refused(self, fault: int, m: Measurement, now_wall: float) -> bool:
         """Count a sensor datagram refused for ``fault`` and say so (at most every
@@ -208,7 +220,8 @@ class Autopilot:
     def status(self) -> dict:
         v = self.vehicle
         return {"mode": MODES[v.mode], "armed": v.armed, "failsafe": v.failsafe,
-                "mission_current": v.mission_current, "mission_count": len(v.mission)}
+                "gcs_failsafe": v.gcs_lost, "mission_current": v.mission_current,
+                "mission_count": len(v.mission)}
 
     def stats_for_telemetry(self) -> dict:
         s = self.stats
@@ -263,6 +276,8 @@ class Autopilot:
             self._publish(m)
             if self.gcs is not None:
                 self.gcs.poll(m.t)
+                if now_wall >= self._gcs_check:
+                    self._watch_gcs(now_wall)
 
     def _publish_status(self) -> None:
         """Telemetry's status topic when the status changed outside a control tick, and again
@@ -350,6 +365,8 @@ class Autopilot:
             if self.telemetry is not None:
                 self.telemetry.flush_due()  # samples waiting for their burst while idle
             self._watch_link(now)
+            if self.gcs is not None and now >= self._gcs_check:
+                self._watch_gcs(now)
             if now - self._strangers_watched >= WATCH_S:
                 self._strangers_watched = now
                 self._watch_strangers(now)
