@@ -2,9 +2,8 @@
 
 - **Throughput**: simulated seconds flown per wall second by a campaign on the embedded local
   cluster (one worker per core), against one in-process flight's rate times the worker count,
-  measured in the same run (the single flight before and after the campaign, averaged). The
-  campaign's rate is given over its flying time (cluster up and warm) and over its whole wall
-  time (cluster start included).
+  measured in turn in the same run (medians of three campaigns and four single flights, the
+  cluster up throughout). The first campaign's rate is also given with the cluster's start.
 - **Memory**: the resident size of one worker after 50 runs and after 500, on a cluster of one
   worker, and their ratio.
 """
@@ -12,14 +11,13 @@
 from __future__ import annotations
 
 import os
-import tempfile
+import statistics
 import time
 
 import psutil
 
 from gcs_tools.campaign import engine, runs as R
 from gcs_tools.campaign.spec import parse
-from gcs_tools.campaign.store import Store
 
 
 def _spec(duration: float, runs: int, controllers=("bsmc2", "do-bsmc2")):
@@ -41,26 +39,37 @@ def _single_rate(spec) -> float:
     return row["duration_s"] / row["wall_s"]
 
 
-def throughput(duration: float = 300.0, runs: int = 8) -> dict:
+def throughput(duration: float = 300.0, runs: int = 8, rounds: int = 3) -> dict:
+    """Single flights and campaigns in turn (``rounds`` of each, the cluster up throughout),
+    so that both medians see the same machine; the first campaign's wall time with the
+    cluster's start is given too."""
     spec = _spec(duration, runs)
     workers = os.cpu_count() or 1
     R.warm()
     _single_rate(spec)  # the first flight in a process pays for its imports and caches
-    before = _single_rate(spec)
-    with tempfile.TemporaryDirectory() as d:
-        store = Store(d, spec, "", {})
-        res = engine.fly_missing(spec, store, workers=workers, stream=open(os.devnull, "w"))
-        flown = sum(r["duration_s"] or 0.0 for r in store.rows.values())
-        failed = sum(1 for r in store.rows.values() if r["error"])
-    after = _single_rate(spec)
-    single = 0.5 * (before + after)
-    flying, whole = flown / res["flying_s"], flown / res["wall_s"]
-    return {"workers": workers, "runs": len(spec.all_runs()), "failed": failed,
-            "flight_s": duration, "single_flight_sim_s_per_wall_s": round(single, 1),
-            "single_before_after": [round(before, 1), round(after, 1)],
+    singles, rates = [], []
+    t0 = time.perf_counter()
+    with engine.client_for(workers, None) as client:
+        started = time.perf_counter() - t0
+        for k in range(rounds):
+            singles.append(_single_rate(spec))
+            t1 = time.perf_counter()
+            rows = list(engine.flown_rows(client, spec, spec.all_runs()))
+            wall = time.perf_counter() - t1
+            failed = sum(1 for r in rows if r["error"])
+            rates.append(sum(r["duration_s"] or 0.0 for r in rows) / wall)
+            if k == 0:
+                whole = rates[0] * wall / (wall + started)
+    singles.append(_single_rate(spec))
+    single, flying = statistics.median(singles), statistics.median(rates)
+    return {"workers": workers, "runs": len(spec.all_runs()), "rounds": rounds,
+            "failed": failed, "flight_s": duration,
+            "single_flight_sim_s_per_wall_s": round(single, 1),
+            "single_flights": [round(x, 1) for x in singles],
             "campaign_sim_s_per_wall_s_flying": round(flying, 1),
+            "campaigns": [round(x, 1) for x in rates],
             "campaign_sim_s_per_wall_s_with_cluster_start": round(whole, 1),
-            "cluster_start_s": round(res["wall_s"] - res["flying_s"], 2),
+            "cluster_start_s": round(started, 2),
             "efficiency": round(flying / (single * workers), 3),
             "efficiency_with_cluster_start": round(whole / (single * workers), 3),
             "target_efficiency": 0.85}
