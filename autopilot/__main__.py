@@ -7,7 +7,10 @@ by the values stored by earlier PARAM_SETs in ``--state-dir`` (as ArduPilot's de
 and EEPROM); ``--wipe`` forgets the stored values and the mission. A stored file that is damaged
 or of the wrong layout is never used: the previous version is, else the defaults (no
 mission), and the autopilot says which and why on stderr and to the ground stations. It boots
-disarmed in HOLD.
+disarmed in HOLD, unless the SITL is flying the flight it was flying when it stopped: armed,
+mode and mission item are stored on every change (``flight.json``, written off the control
+task), and a first sensor datagram past the start, not older than that state, resumes them,
+saying so (a restart in flight, as ArduPilot's after a watchdog reset).
 
 Before its loop starts it loads the compiled kernels of the control tick and of the HIL link
 from numba's on-disk cache. The first start after an install or an upgrade compiles them
@@ -37,6 +40,7 @@ from params import table
 
 PARAMS_FILE = "params.json"
 MISSION_FILE = "mission.json"
+FLIGHT_FILE = "flight.json"  # armed, mode and mission item, for a restart in flight
 COMPILE_NOTICE = ("compiling flight-control kernels (first start after install or upgrade; "
                   "20-60 s; run 'airship warm' ahead)")
 
@@ -79,7 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
                                        "(default: never)")
     ap.add_argument("--state-dir", default=None,
                     help="stored parameters and mission (default ~/.local/state/airship/...)")
-    ap.add_argument("--wipe", action="store_true", help="forget stored parameters and mission")
+    ap.add_argument("--wipe", action="store_true",
+                    help="forget stored parameters, mission and flight state")
     ap.add_argument("--arm", action="store_true", help="arm at the first sensor data")
     ap.add_argument("--mode", default=None, help="start in this mode (MANUAL, HOLD, AUTO)")
     ap.add_argument("--realtime", action="store_true",
@@ -124,7 +129,7 @@ def main(argv=None) -> int:
 
     state_dir = Path(args.state_dir) if args.state_dir else default_state_dir(args.instance)
     if args.wipe:
-        for name in (PARAMS_FILE, MISSION_FILE):
+        for name in (PARAMS_FILE, MISSION_FILE, FLIGHT_FILE):
             for p in (state_dir / name, store.previous(state_dir / name)):
                 p.unlink(missing_ok=True)
     params = store.ParamStore(state_dir / PARAMS_FILE, start)
@@ -135,6 +140,11 @@ def main(argv=None) -> int:
         say(Severity.WARNING, f"Params: {text}")
         print(f"autopilot: {text}", file=sys.stderr)
     missions = _mission_server(state_dir / MISSION_FILE, vehicle, say)
+    resume, note = store.load_last_good(state_dir / FLIGHT_FILE, store.FLIGHT_FORMAT,
+                                        empty="no flight to resume")
+    if note:
+        say(Severity.WARNING, f"Flight state: {note}")
+        print(f"autopilot: {note}", file=sys.stderr)
     if cache_is_cold(flight_kernels()):
         say(Severity.NOTICE, COMPILE_NOTICE)
         print(f"autopilot: {COMPILE_NOTICE}", file=sys.stderr, flush=True)
@@ -164,7 +174,8 @@ def main(argv=None) -> int:
         return 2
     try:
         loop = Autopilot(vehicle, gcs, hil_port, sitl_port, telemetry=telemetry,
-                         realtime=args.realtime, speedup=args.speedup)
+                         realtime=args.realtime, speedup=args.speedup,
+                         flight_store=state_dir / FLIGHT_FILE, resume=resume)
     except OSError as exc:
         print(f"autopilot: cannot bind UDP port {hil_port}: {exc.strerror}", file=sys.stderr)
         return 2

@@ -231,6 +231,27 @@ class Vehicle:
             return said + (Say(Severity.WARNING, "GCS failsafe: continuing the mission"),)
         return said + self.set_mode(HOLD).said
 
+    def resume(self, state: dict, m: Measurement) -> tuple[Say, ...]:
+        """The autopilot restarted while the SITL flies (``m`` is past the start): armed again
+        in the stored ``state``'s mode (HOLD if that cannot be flown now) at its mission item,
+        with a fresh controller and reference from the present position."""
+        mode, current = state["mode"], state["mission_current"]
+        self.measurement = m
+        if mode not in FLOWN or (mode == AUTO and not self._auto_ready()):
+            mode = HOLD
+        self.mode = mode
+        self.mission_current = current if 0 <= current < max(1, len(self.mission)) else 0
+        self.armed = True
+        self._core = None
+        self._fresh_reference = True
+        return (Say(Severity.WARNING,
+                    f"Resumed in flight at t = {m.t:.1f} s: armed in {MODES[mode]}, mission "
+                    f"item {self.mission_current} (the autopilot restarted)"),)
+
+    def flight_state(self) -> tuple[bool, int, int]:
+        """What a restart needs to resume: armed, mode, mission item."""
+        return self.armed, self.mode, self.mission_current
+
     def new_simulation(self, t: float) -> tuple[Say, ...]:
         """The simulation started again (its time went back to ``t``): a new flight, which
         starts disarmed with a fresh controller."""

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import os
 import select
+import sys
 import time
 from collections import deque
 
@@ -43,7 +44,7 @@ from airship.io import hil_wire, udp
 from airship.io import mavlink as mav
 from autopilot.control.core import Measurement
 from autopilot.flight.scheduler import ControlSchedule
-from autopilot.link import sanity
+from autopilot.link import sanity, store
 from autopilot.flight.vehicle import MODES, Say, Severity, Vehicle
 
 
@@ -98,7 +99,8 @@ class Autopilot:
     """The loop's state: vehicle, links, scheduler. :meth:`run` until the SITL stays away."""
 
     def __init__(self, vehicle: Vehicle, gcs, hil_port: int, sitl_port: int,
-                 telemetry=None, realtime: bool = False, speedup: float = 1.0):
+                 telemetry=None, realtime: bool = False, speedup: float = 1.0,
+                 flight_store=None, resume: dict | None = None):
         self.vehicle = vehicle
         self.gcs = gcs
         self.telemetry = telemetry
@@ -115,6 +117,11 @@ class Autopilot:
         self._strangers_watched = 0.0
         self._last_t = -1.0  # s, the last sensor datagram taken (-1: none yet)
         self._gcs_last: float | None = None  # wall clock: the last word from any station
+        # The flight state a restart resumes from, written off the control task on change.
+        self.flight_store = flight_store
+        self.writer = store.Writer() if flight_store is not None else None
+        self._flight_saved = vehicle.flight_state() if resume is None else None
+        self._resume = resume
         self._gcs_check = 0.0
         self._time_run = sanity.TimeRun()
         self._refused_said = 0
@@ -133,6 +140,28 @@ class Autopilot:
 
     def close(self) -> None:
         self.link_socket.close()
+        if self.writer is not None:
+            self.writer.close()
+
+    def _persist(self, t: float) -> None:
+        """Queue the flight state for the store when it changed (armed, mode, item)."""
+        state = self.vehicle.flight_state()
+        if state != self._flight_saved and self.writer is not None:
+            self._flight_saved = state
+            armed, mode, current = state
+            self.writer.save(self.flight_store, store.FLIGHT_FORMAT,
+                             {"armed": armed, "mode": mode, "mission_current": current,
+                              "t": float(t)})
+
+    def _try_resume(self, m: Measurement) -> None:
+        """At the first sensor datagram: resume the stored flight if the SITL is flying it (its
+        time past the start and not before the state was stored)."""
+        r, self._resume = self._resume, None
+        if r.get("armed") and m.t > sanity.RESET_T_S and m.t >= r["t"]:
+            said = self.vehicle.resume(r, m)
+            self._say(said)
+            for s in said:
+                print(f"autopilot: {s.text}", file=sys.stderr, flush=True)
 
     def _send(self, datagram: bytes) -> None:
         try:
@@ -258,6 +287,8 @@ class Autopilot:
                 continue
             self._time_run.clear()
             self._last_t = m.t
+            if self._resume is not None:
+                self._try_resume(m)
             self._link_alive(now_wall)
             tu = mav.usec(m.t)
             if self.realtime:
@@ -273,6 +304,7 @@ class Autopilot:
             if self.last_tu is not None and tu < self.last_tu:
                 self._time_went_back(m)
             self._reply(tu, self._control(m))
+            self._persist(m.t)
             self._publish(m)
             if self.gcs is not None:
                 self.gcs.poll(m.t)
@@ -374,8 +406,12 @@ class Autopilot:
             if idle_timeout is not None and now - quiet_since > idle_timeout:
                 break
         self.link_socket.drain()
+        v = self.vehicle
+        err = (float(np.linalg.norm(v.measurement.p_n - v.log.p_r))
+               if v.measurement is not None and v.log is not None else None)
         return {**self.stats.summary(), **self.codec.stats(),
-                "strangers": self.link_socket.strangers}
+                "strangers": self.link_socket.strangers, "tracking_error_m": err,
+                "armed": v.armed, "mode": MODES[v.mode], "mission_current": v.mission_current}
 
     def _realtime_tick(self, now: float, scheduled: float, period: float) -> None:
         self.stats.jitter_us.append((now - scheduled) * 1e6)
@@ -387,4 +423,5 @@ class Autopilot:
         self.fresh = False
         m = self.latest
         self._reply(mav.usec(m.t), self._control(m))
+        self._persist(m.t)
         self._publish(m)

@@ -18,6 +18,7 @@ import os
 import tempfile
 import dataclasses
 import math
+import threading
 from pathlib import Path
 
 from airship.mission.items import MAX_ITEMS, MissionItem, check_mission
@@ -240,7 +241,73 @@ def _params_layout(data) -> None:
             raise StoreError(f"params store: {name!r} is not a number")
 
 
-_LAYOUTS = {"params": _params_layout, MISSION_FORMAT: mission_from_data}
+FLIGHT_FORMAT = "flight"
+
+
+def _flight_layout(data) -> None:
+    """StoreError unless ``data`` is a flight state: armed, mode, mission item, time."""
+    kinds = {"armed": bool, "mode": int, "mission_current": int, "t": (int, float)}
+    if not isinstance(data, dict) or set(data) != set(kinds):
+        raise StoreError(f"flight store: expected the fields {', '.join(kinds)}")
+    for k, kind in kinds.items():
+        v = data[k]
+        if not isinstance(v, kind) or (k != "armed" and isinstance(v, bool)):
+            raise StoreError(f"flight store: {k} is not a {getattr(kind, '__name__', 'number')}")
+        if k == "t" and not (math.isfinite(v) and v >= 0.0):
+            raise StoreError("flight store: t is not a time")
+
+
+class Writer:
+    """Store saves off the control task: :meth:`save` queues the latest data for a path and a
+    thread writes it (:func:`save`: atomic and durable); a failed write is kept in
+    ``errors`` (path, reason) for the caller to report."""
+
+    def __init__(self):
+        self._pending: dict = {}
+        self._cv = threading.Condition()
+        self._busy = False
+        self._closed = False
+        self.errors: list[tuple[str, str]] = []
+        self._thread = threading.Thread(target=self._run, name="store-writer", daemon=True)
+        self._thread.start()
+
+    def save(self, path, fmt: str, data) -> None:
+        with self._cv:
+            self._pending[str(path)] = (fmt, data)
+            self._cv.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while not self._pending and not self._closed:
+                    self._cv.wait()
+                if not self._pending and self._closed:
+                    return
+                path, (fmt, data) = self._pending.popitem()
+                self._busy = True
+            try:
+                save(path, fmt, data)
+            except (OSError, ValueError) as exc:
+                self.errors.append((path, str(exc)))
+            with self._cv:
+                self._busy = False
+                self._cv.notify_all()
+
+    def flush(self, timeout: float = 5.0) -> bool:
+        """Wait until every queued save is written; False if that took beyond ``timeout``."""
+        with self._cv:
+            return self._cv.wait_for(lambda: not self._pending and not self._busy, timeout)
+
+    def close(self) -> None:
+        self.flush()
+        with self._cv:
+            self._closed = True
+            self._cv.notify_all()
+        self._thread.join(5.0)
+
+
+_LAYOUTS = {"params": _params_layout, MISSION_FORMAT: mission_from_data,
+            FLIGHT_FORMAT: _flight_layout}
 """The data layout of each format kept here, checked by :func:`load` after the checksum."""
 
 
