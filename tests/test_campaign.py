@@ -256,7 +256,7 @@ def test_a_worker_killed_mid_campaign_loses_and_duplicates_nothing(tmp_path, clu
 
 
 def test_an_interrupted_campaign_resumes_flying_only_the_missing_runs(tmp_path):
-    spec = write_spec(tmp_path, duration=30.0, runs=10)
+    spec = write_spec(tmp_path, duration=60.0, runs=10)
     whole, out = tmp_path / "whole", tmp_path / "out"
     camp = subprocess.Popen(AIRSHIP + ["campaign", spec, "--out", str(out), "--workers", "2",
                                        "--no-report"],

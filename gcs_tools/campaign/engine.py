@@ -114,12 +114,13 @@ def flown_rows(client: Client, spec: CampaignSpec, todo: list):
 
 
 def fly_missing(spec: CampaignSpec, store: Store, workers: int | None = None,
-                scheduler: str | None = None, stream=None) -> dict:
+                scheduler: str | None = None, stream=None, stop=None) -> dict:
     """Fly the runs of ``spec`` that ``store`` lacks; rows go to ``store`` as they come.
 
     Returns the runs flown and failed, the wall time and the part of it spent flying (after
-    the cluster is up and warm). A KeyboardInterrupt leaves the rows so far written; it
-    propagates after the flush.
+    the cluster is up and warm). ``stop`` (a threading.Event, set by a signal handler) ends
+    the campaign at the next row as a KeyboardInterrupt does, which leaves the rows so far
+    written and propagates after the flush.
     """
     todo = [r for r in spec.all_runs() if r.run_id not in store.done]
     t0 = time.perf_counter()
@@ -132,6 +133,8 @@ def fly_missing(spec: CampaignSpec, store: Store, workers: int | None = None,
             for row in flown_rows(client, spec, todo):
                 store.add(row)
                 progress.update(bool(row["error"]))
+                if stop is not None and stop.is_set():
+                    raise KeyboardInterrupt
             t_end = time.perf_counter()
     finally:
         store.flush()

@@ -10,7 +10,9 @@ from __future__ import annotations
 import json
 import os
 import re
+import signal
 import sys
+import threading
 
 from airship.argtypes import integer
 
@@ -111,14 +113,29 @@ def fly(spec, text: str, args) -> int:
     where = args.scheduler or f"a local cluster of {args.workers or os.cpu_count()} workers"
     print(f"campaign {spec.name}: {total} runs, {total - missing} already in {args.out}, "
           f"flying {missing} on {where}", file=sys.stderr, flush=True)
+    stop = threading.Event()
+
+    def interrupt(signum, frame):
+        # The first Ctrl-C (or SIGTERM) ends the campaign at the next row, whatever Dask is
+        # waiting on; a second one interrupts at once.
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+
+    previous = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        res = engine.fly_missing(spec, store, args.workers, args.scheduler)
+        res = engine.fly_missing(spec, store, args.workers, args.scheduler, stop=stop)
+        if stop.is_set():
+            raise KeyboardInterrupt
     except KeyboardInterrupt:
         print(f"campaign interrupted: {len(store.done)} of {total} runs kept in {args.out}; "
               "the same command flies the rest", file=sys.stderr)
         return 130
     except OSError as exc:
         return _fail(f"cannot reach the Dask scheduler {args.scheduler}: {exc}", 1)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     path = store.finish()
     summary = {"runs": total, "flown": res["flown"], "failed_now": res["failed"],
                "failed": sum(1 for r in store.rows.values() if r["error"]),
