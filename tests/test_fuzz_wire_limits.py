@@ -4,41 +4,16 @@ decoded and encoded as pymavlink does."""
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
-from test_fuzz_wire import general_answers, reference_datagram, same_answers
+from test_fuzz_wire import D, HOME, PROFILE, general_answers, reference_datagram, same_answers
 
 from airship.io import hil_wire as W
 from airship.io import mavlink as mav
-from airship.mission.geodesy import Home
-from airship.physics import vehicle as V
 from airship.physics.state import Measurement
-
-D = mav.dialect
-PROFILE = V.PAPER_DT
-HOME = Home(30.5, 114.3, 20.0)
-SCALES = mav.actuator_scales(PROFILE)
-TU_MAX = 2**63 - 1  # times above: see the xfail tests at the end
-COV = [math.nan] * 21
-F32_MAX = 3.4028234663852886e38
-FAST = settings(max_examples=150, deadline=None, database=None)
-
-f32 = st.floats(width=32)  # NaN and infinities included
-ids = st.integers(1, 255)
-seqs = st.integers(0, 255)
-times = st.one_of(st.sampled_from([0, 1, 123456, 2**32, 2**40, TU_MAX]),
-                  st.integers(0, TU_MAX))
-# Finite values of every size: most travel, the ones beyond float32 are refused by the encoder.
-finite = st.one_of(st.floats(-1e4, 1e4), st.floats(width=32, allow_nan=False,
-                                                   allow_infinity=False),
-                   st.floats(allow_nan=False, allow_infinity=False),
-                   st.sampled_from([0.0, -0.0, F32_MAX, -F32_MAX, mav._F32_OVERFLOW,
-                                    math.nextafter(mav._F32_OVERFLOW, 0.0), 1e-45, 5e-324]))
-
 
 def _sensor_datagram_at(tu):
     return mav.Codec().encode_datagram(mav.encode_sensors(
