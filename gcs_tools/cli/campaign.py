@@ -1,8 +1,9 @@
 """``airship campaign SPEC.toml --out DIR``: fly a campaign, or replay one of its runs.
 
-Exit codes: 0 done; 1 a replay that does not match its campaign row, or a scheduler that
-cannot be reached; 2 a bad spec or argument (nothing is written); 130 interrupted (the rows
-flown so far are kept: the same command flies the rest).
+Exit codes: 0 done; 1 a replay that does not match its campaign row, or a cluster that cannot
+be reached or is lost (or a results folder that cannot be written); 2 a bad spec or argument
+(nothing is written); 130 interrupted (the rows flown so far are kept: the same command flies
+the rest).
 """
 
 from __future__ import annotations
@@ -125,14 +126,15 @@ def fly(spec, text: str, args) -> int:
     previous = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         res = engine.fly_missing(spec, store, args.workers, args.scheduler, stop=stop)
-        if stop.is_set():
+        if stop.is_set() and len(store.done) < total:
             raise KeyboardInterrupt
     except KeyboardInterrupt:
         print(f"campaign interrupted: {len(store.done)} of {total} runs kept in {args.out}; "
               "the same command flies the rest", file=sys.stderr)
         return 130
-    except OSError as exc:
-        return _fail(f"cannot reach the Dask scheduler {args.scheduler}: {exc}", 1)
+    except OSError as exc:  # the scheduler unreachable or lost, or the results folder
+        where = f"the Dask scheduler {args.scheduler}" if args.scheduler else "the local cluster"
+        return _fail(f"{where} or {args.out} failed: {exc}", 1)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
