@@ -20,7 +20,7 @@ does not depend on how long the ground station took to set it up.
 
 The socket is connected to the autopilot's HIL port (:class:`airship.io.udp.PeerSocket`): a
 stranger's datagram (a spoofed HIL_ACTUATOR_CONTROLS, say) never reaches the exchange; such
-datagrams are counted (``strangers`` in the stats and the final JSON's ``link``) and reported
+datagrams are counted (``strangers`` in the final JSON's ``link``) and reported
 on stderr at most every STRANGERS_SAY_S s.
 """
 
@@ -80,7 +80,6 @@ class ServerStats:
     wall_s: float = 0.0
     wait_s: float = 0.0
     late_p99_ms: float = 0.0
-    strangers: int = 0  # datagrams from anyone but the autopilot, dropped
     link: dict = field(default_factory=dict)
 
 
@@ -102,8 +101,6 @@ class Server:
         # Connected to the autopilot's port: no one else's datagram reaches the exchange.
         self.link_socket = udp.PeerSocket(sitl_port, autopilot_port)
         self.sock = self.link_socket.sock
-        self._strangers_said = 0
-        self._strangers_wall = 0.0
         self.truth = truth
         self.stop = False
         self.stopped_waiting = False
@@ -112,25 +109,12 @@ class Server:
     def close(self) -> None:
         self.link_socket.close()
 
-    def _send(self, datagram: bytes) -> None:
-        try:
-            self.sock.send(datagram)
-        except OSError:  # the autopilot's port refused an earlier one: not there (yet)
-            pass
-
     def watch_strangers(self) -> None:
         """Count the datagrams strangers sent to the SITL's port; say so on stderr, at most
         every STRANGERS_SAY_S s of wall time."""
-        ls = self.link_socket
-        ls.drain()
-        self.stats.strangers = ls.strangers
-        now = time.monotonic()
-        if ls.strangers > self._strangers_said and now - self._strangers_wall >= STRANGERS_SAY_S:
-            host, port = ls.last_stranger or ("?", 0)
-            print(f"sitl: dropped {ls.strangers - self._strangers_said} datagrams from "
-                  f"strangers on the HIL port (last from {host}:{port}); "
-                  f"{ls.strangers} so far", file=sys.stderr, flush=True)
-            self._strangers_said, self._strangers_wall = ls.strangers, now
+        news = self.link_socket.news(time.monotonic(), STRANGERS_SAY_S)
+        if news is not None:
+            print(f"sitl: HIL port: {news}", file=sys.stderr, flush=True)
 
     def _datagram(self) -> tuple[int, bytes]:
         tu = mav.usec(self.plant.t)
@@ -166,7 +150,7 @@ class Server:
         tu, datagram = self._datagram()
         while not self.stop:
             self.watch_strangers()
-            self._send(datagram)
+            self.link_socket.send(datagram)
             end = time.monotonic() + HOLD_RESEND
             while time.monotonic() < end:
                 stale = self.stats.stale
@@ -235,7 +219,7 @@ class Server:
                 self.truth.publish(plant.t, plant)
         stats.wall_s = time.perf_counter() - t0
         self.watch_strangers()
-        stats.link = {**self.codec.stats(), "strangers": stats.strangers}
+        stats.link = {**self.codec.stats(), "strangers": self.link_socket.strangers}
         return np.array(times), np.array(states)
 
     def _hold_steps(self) -> int:
@@ -248,7 +232,7 @@ class Server:
     def _send_sensors(self) -> tuple[int, bytes]:
         """Send the sensors for the present time: the exchange's (time_usec, datagram)."""
         sent = self._datagram()
-        self._send(sent[1])
+        self.link_socket.send(sent[1])
         return sent
 
     def _await(self, sent: tuple[int, bytes], resend_after, give_up_after):
@@ -268,7 +252,7 @@ class Server:
                 if time.monotonic() > deadline:
                     raise LinkLost(f"no answer from the autopilot for {give_up_after:g} s")
                 self.stats.resends += 1
-                self._send(datagram)
+                self.link_socket.send(datagram)
                 continue
             act, self.period, _ = got
             return act
@@ -296,7 +280,7 @@ class Server:
                 break
             target = t0 + k * period
             late.append(_sleep_until(target) - target)
-            self._send(self._datagram()[1])
+            self.link_socket.send(self._datagram()[1])
             while True:
                 try:
                     data = self.sock.recv(65536)
@@ -312,5 +296,5 @@ class Server:
         stats.wall_s = time.perf_counter() - t0
         stats.late_p99_ms = float(np.percentile(late, 99) * 1e3) if late else 0.0
         self.watch_strangers()
-        stats.link = {**self.codec.stats(), "strangers": stats.strangers}
+        stats.link = {**self.codec.stats(), "strangers": self.link_socket.strangers}
         return np.array(times), np.array(states)

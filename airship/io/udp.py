@@ -12,6 +12,7 @@ the kernel uncounted. A port already in use is refused as before (OSError), not 
 
 from __future__ import annotations
 
+import math
 import socket
 import struct
 import sys
@@ -32,6 +33,7 @@ class PeerSocket:
         self.peer = (host, peer_port)
         self.strangers = 0  # datagrams from anyone but the peer, read or dropped by the kernel
         self.last_stranger: tuple[str, int] | None = None
+        self._told, self._told_at = 0, -math.inf  # what news() last reported, and when
         self._kernel_dropped = 0
         self._watch = None
         shared = sys.platform.startswith("linux") and hasattr(socket, "SO_REUSEPORT")
@@ -72,6 +74,25 @@ class PeerSocket:
                     self.strangers += max(0, dropped - self._kernel_dropped)
                     self._kernel_dropped = max(self._kernel_dropped, dropped)
         return self.strangers - before
+
+    def send(self, datagram: bytes) -> None:
+        """Send to the peer; nothing if its port refused an earlier datagram (not there)."""
+        try:
+            self.sock.send(datagram)
+        except OSError:
+            pass
+
+    def news(self, now: float, every: float) -> str | None:
+        """Drain, and say what strangers sent since the last news, at most every ``every`` s
+        of ``now``'s clock; None when there is nothing (yet) to say."""
+        self.drain()
+        if self.strangers == self._told or now - self._told_at < every:
+            return None
+        host, port = self.last_stranger or ("?", 0)
+        text = (f"{self.strangers - self._told} datagrams from strangers dropped (last from "
+                f"{host}:{port}), {self.strangers} in all")
+        self._told, self._told_at = self.strangers, now
+        return text
 
     def close(self) -> None:
         self.sock.close()

@@ -112,8 +112,6 @@ class Autopilot:
         self.link_socket = udp.PeerSocket(hil_port, sitl_port)
         self.sock = self.link_socket.sock
         self.sock.setblocking(False)
-        self._strangers_said = 0
-        self._strangers_wall = 0.0
         self._strangers_watched = 0.0
         self._last_t = -1.0  # s, the last sensor datagram taken (-1: none yet)
         self._gcs_last: float | None = None  # wall clock: the last word from any station
@@ -163,12 +161,6 @@ class Autopilot:
             for s in said:
                 print(f"autopilot: {s.text}", file=sys.stderr, flush=True)
 
-    def _send(self, datagram: bytes) -> None:
-        try:
-            self.sock.send(datagram)
-        except OSError:  # the SITL's port refused an earlier one: not there (any more)
-            pass
-
     def _watch_gcs(self, now_wall: float) -> None:
         """The ground-station-loss failsafe: how long since any station was heard (wall
         clock, as the stations' heartbeats go), checked every GCS_CHECK_S."""
@@ -200,15 +192,9 @@ class Autopilot:
     def _watch_strangers(self, now_wall: float) -> None:
         """Count the datagrams strangers sent to the HIL port; say so (STATUSTEXT to every
         station) at most every STRANGERS_SAY_S s of wall time."""
-        ls = self.link_socket
-        ls.drain()
-        if ls.strangers > self._strangers_said and (
-                now_wall - self._strangers_wall >= STRANGERS_SAY_S):
-            host, port = ls.last_stranger or ("?", 0)
-            self._say((Say(Severity.WARNING,
-                           f"HIL: {ls.strangers - self._strangers_said} datagrams from "
-                           f"strangers dropped (last {host}:{port})"),))
-            self._strangers_said, self._strangers_wall = ls.strangers, now_wall
+        news = self.link_socket.news(now_wall, STRANGERS_SAY_S)
+        if news is not None:
+            self._say((Say(Severity.WARNING, f"HIL: {news}"),))
 
     # -- one scheduler step ------------------------------------------------------------------
     def _control(self, m: Measurement) -> np.ndarray:
@@ -265,10 +251,7 @@ class Autopilot:
         self.last_reply = self.wire.answer(tu, cmd, not self.realtime, self.vehicle.armed,
                                            period_us)
         self.last_tu, self.last_armed = tu, self.vehicle.armed
-        try:
-            self._send(self.last_reply)
-        except OSError:
-            pass
+        self.link_socket.send(self.last_reply)
 
     def _receive(self, now_wall: float) -> None:
         """Every sensor datagram waiting; in lockstep each new one is a scheduler step."""
@@ -296,10 +279,7 @@ class Autopilot:
                 continue
             if tu == self.last_tu and self.vehicle.armed == self.last_armed:
                 self.stats.repeats += 1
-                try:
-                    self._send(self.last_reply)
-                except OSError:
-                    pass
+                self.link_socket.send(self.last_reply)
                 continue
             if self.last_tu is not None and tu < self.last_tu:
                 self._time_went_back(m)
