@@ -6,6 +6,9 @@ from __future__ import annotations
 import argparse
 import math
 
+MAX_PORT = 65535
+"""The largest UDP port."""
+
 
 def number(kind: str, low: float | None = None, strict: bool = False, allow_inf=False):
     """argparse type: a finite float (or inf) with an optional lower bound."""

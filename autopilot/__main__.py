@@ -29,7 +29,7 @@ import sys
 import threading
 from pathlib import Path
 
-from airship.argtypes import bounded
+from airship.argtypes import MAX_PORT, bounded
 from airship.io import mavlink as mav
 from airship.physics import vehicle as V
 from autopilot.link import store
@@ -50,7 +50,6 @@ def default_state_dir(instance: int) -> Path:
     return Path(base) / "airship" / f"instance-{instance}"
 
 
-MAX_PORT = 65535
 MAX_INSTANCE = (MAX_PORT - max(mav.SITL_PORT, mav.AUTOPILOT_PORT, GCS_PORT, GCS_LISTEN_PORT)) // 10
 """The largest --instance whose every port (base + 10 N) stays a port; the ground link's are
 the highest (Zenoh's, 7447 and 7448 plus 10 N, are below them)."""

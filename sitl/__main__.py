@@ -15,7 +15,7 @@ import sys
 
 import numpy as np
 
-from airship.argtypes import bounded
+from airship.argtypes import MAX_PORT, bounded
 from airship.io import mavlink as mav
 from airship.physics import vehicle as V
 from sitl.scenarios import NAMES, get_scenario
@@ -25,7 +25,6 @@ MAX_DURATION = 1e7
 """Longest flight, s (116 days)."""
 
 
-MAX_PORT = 65535
 MAX_INSTANCE = (MAX_PORT - max(mav.SITL_PORT, mav.AUTOPILOT_PORT)) // 10
 """The largest --instance whose HIL ports (base + 10 N) stay ports (Zenoh's own check refuses
 the instances that put the telemetry's beyond them)."""

@@ -12,11 +12,11 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import replace
-from importlib import metadata
 
 from airship.physics import vehicle as V
 from airship.physics.constants import DEG
 from airship.physics.state import State
+from gcs_tools import version
 from gcs_tools.campaign.spec import FACTORS, CampaignSpec, Run
 from gcs_tools.sim import Flight, fly
 from gcs_tools.studies.metrics import metrics
@@ -37,13 +37,6 @@ METRIC_FIELDS = {
 STRING_COLUMNS = ("run_id", "controller", "scenario", "vehicle", "lost_control_reason", "error",
                   "version")
 INT_COLUMNS = ("index", "seed")
-
-
-def version() -> str:
-    try:
-        return metadata.version("airship-flight-stack")
-    except metadata.PackageNotFoundError:
-        return "unknown"
 
 
 def metric_columns() -> list[str]:

@@ -20,6 +20,7 @@ import time
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from gcs_tools import version
 from gcs_tools.campaign import runs as R
 from gcs_tools.campaign.spec import CampaignSpec
 
@@ -118,7 +119,7 @@ class Store:
         table = table.replace_schema_metadata({
             "airship.spec": json.dumps(self.spec.as_dict(), sort_keys=True),
             "airship.digest": self.spec.digest,
-            "airship.version": R.version(),
+            "airship.version": version(),
             "airship.machine": json.dumps(self.machine, sort_keys=True),
         })
         path = os.path.join(self.dir, RESULTS)

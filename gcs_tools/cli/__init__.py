@@ -20,6 +20,7 @@ import sys
 
 from airship.physics import vehicle as V
 from airship.physics.constants import DEG
+from gcs_tools import version
 from gcs_tools.cli import campaign as campaign_cli
 from gcs_tools.cli import mission as mission_cli
 from gcs_tools.cli import vehicle as vehicle_cli
@@ -62,16 +63,6 @@ def _radius(text: str) -> float:
     if abs(val) < 1.0:
         raise argparse.ArgumentTypeError(f"turn radius must be at least 1 m, got {text!r}")
     return val
-
-
-def version() -> str:
-    """The installed project's version."""
-    from importlib import metadata
-
-    try:
-        return metadata.version("airship-flight-stack")
-    except metadata.PackageNotFoundError:
-        return "unknown (not installed)"
 
 
 def build_parser() -> argparse.ArgumentParser:

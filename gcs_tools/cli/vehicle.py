@@ -18,7 +18,7 @@ from __future__ import annotations
 import sys
 
 from airship.io import mavlink as mav
-from airship.argtypes import integer, number
+from airship.argtypes import MAX_PORT, integer, number
 
 d = mav.dialect
 
@@ -28,7 +28,7 @@ def _link_args(p) -> None:
 
     p.add_argument("--instance", type=integer("instance", 0, MAX_INSTANCE), default=0,
                    help=f"autopilot instance N, 0..{MAX_INSTANCE} (default 0)")
-    p.add_argument("--port", type=integer("port", 1, 65535), default=None,
+    p.add_argument("--port", type=integer("port", 1, MAX_PORT), default=None,
                    help="the autopilot's listening UDP port (default 14555 + 10 N)")
     p.add_argument("--timeout", type=number("timeout", 0.0, strict=True), default=10.0,
                    help="seconds to wait (default 10)")

@@ -11,12 +11,13 @@ import socket
 import struct
 import time
 
+from airship.argtypes import MAX_PORT
 from airship.io import mavlink as mav
 from airship.mission.items import MissionItem
 
 d = mav.dialect
 GCS_LISTEN_PORT = 14555
-MAX_INSTANCE = (65535 - GCS_LISTEN_PORT) // 10
+MAX_INSTANCE = (MAX_PORT - GCS_LISTEN_PORT) // 10
 """The largest instance whose listening port (14555 + 10 N) is a UDP port."""
 MAX_MISSION_ITEMS = 65535
 """The most items a MISSION_COUNT can announce (its count is a uint16)."""
@@ -32,9 +33,9 @@ class GroundClient:
     def __init__(self, instance: int = 0, port: int | None = None, sysid: int = 255,
                  compid: int = 190, bind_port: int = 0):
         vehicle_port = port or GCS_LISTEN_PORT + 10 * instance
-        if instance < 0 or not 1 <= vehicle_port <= 65535:
+        if instance < 0 or not 1 <= vehicle_port <= MAX_PORT:
             raise ValueError(f"instance {instance}, port {vehicle_port}: not a vehicle's UDP "
-                             "port (1..65535)")
+                             f"port (1..{MAX_PORT})")
         self.codec = mav.Codec(src_system=sysid, src_component=compid)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", bind_port))
