@@ -84,3 +84,20 @@ def test_an_autopilot_killed_mid_flight_resumes_on_restart(tmp_path):
     print(f"resumed {resumed[0][0] - started:.2f} s after the restart; final tracking error "
           f"{stats['tracking_error_m']:.3f} m")
     assert stats["tracking_error_m"] < 2.0, stats["tracking_error_m"]
+
+
+def test_the_writer_saves_off_the_caller_and_keeps_a_failed_write_for_it(tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    state = {"armed": True, "mode": 5, "mission_current": 2, "t": 12.5}
+    w = store.Writer()
+    try:
+        w.save(blocker / "flight.json", store.FLIGHT_FORMAT, state)  # cannot be written
+        w.save(tmp_path / "flight.json", store.FLIGHT_FORMAT, state)
+        assert w.flush()
+        errors = w.take_errors()
+        assert len(errors) == 1 and errors[0][0] == str(blocker / "flight.json")
+        assert w.take_errors() == []
+        assert store.load(tmp_path / "flight.json", store.FLIGHT_FORMAT) == state
+    finally:
+        w.close()

@@ -382,6 +382,10 @@ class Autopilot:
             if now - self._strangers_watched >= WATCH_S:
                 self._strangers_watched = now
                 self._watch_strangers(now)
+                if self.writer is not None:
+                    for path, why in self.writer.take_errors():
+                        self._say((Say(Severity.ERROR,
+                                       f"Flight state not saved ({path}): {why}"),))
             quiet_since = self.last_packet_wall if self.last_packet_wall is not None else start
             if idle_timeout is not None and now - quiet_since > idle_timeout:
                 break

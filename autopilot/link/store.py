@@ -259,15 +259,15 @@ def _flight_layout(data) -> None:
 
 class Writer:
     """Store saves off the control task: :meth:`save` queues the latest data for a path and a
-    thread writes it (:func:`save`: atomic and durable); a failed write is kept in
-    ``errors`` (path, reason) for the caller to report."""
+    thread writes it (:func:`save`: atomic and durable); a failed write is kept for the caller
+    to report (:meth:`take_errors`)."""
 
     def __init__(self):
         self._pending: dict = {}
         self._cv = threading.Condition()
         self._busy = False
         self._closed = False
-        self.errors: list[tuple[str, str]] = []
+        self._errors: list[tuple[str, str]] = []
         self._thread = threading.Thread(target=self._run, name="store-writer", daemon=True)
         self._thread.start()
 
@@ -287,11 +287,20 @@ class Writer:
                 self._busy = True
             try:
                 save(path, fmt, data)
+                failed = None
             except (OSError, ValueError) as exc:
-                self.errors.append((path, str(exc)))
+                failed = (path, str(exc))
             with self._cv:
+                if failed is not None:
+                    self._errors.append(failed)
                 self._busy = False
                 self._cv.notify_all()
+
+    def take_errors(self) -> list[tuple[str, str]]:
+        """The writes that failed since the last call: (path, reason)."""
+        with self._cv:
+            errors, self._errors = self._errors, []
+        return errors
 
     def flush(self, timeout: float = 5.0) -> bool:
         """Wait until every queued save is written; False if that took beyond ``timeout``."""
