@@ -317,3 +317,20 @@ def test_the_guide_names_every_factor_and_distribution_and_its_spec_parses():
         assert f"`{name}`" in guide, name
     spec, _ = S.load(os.path.join(root, "docs", "campaigns", "small.toml"))
     assert len(spec.all_runs()) >= 8
+
+
+def test_a_damaged_part_is_set_aside_and_its_runs_flown_again(tmp_path):
+    from gcs_tools.campaign.store import Store, held_rows
+
+    spec, text = S.load(write_spec(tmp_path, duration=3.0, runs=1))
+    out = tmp_path / "out"
+    store = Store(str(out), spec, text, {})
+    first = R.fly_run(spec, spec.all_runs()[0])
+    store.add(first)
+    store.flush()
+    (out / "parts" / "part-9.parquet").write_bytes(b"not parquet")
+    assert set(held_rows(str(out))) == {first["run_id"]}  # read, nothing written
+    assert (out / "parts" / "part-9.parquet").exists()
+    again = Store(str(out), spec, text, {})
+    assert again.done == {first["run_id"]}
+    assert (out / "parts" / "part-9.parquet.damaged").exists()

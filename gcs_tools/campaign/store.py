@@ -73,19 +73,10 @@ class Store:
             with open(meta + ".tmp", "w") as fh:
                 json.dump({"digest": spec.digest, "spec": spec.as_dict()}, fh, indent=2)
             os.replace(meta + ".tmp", meta)
-        self.rows = {r["run_id"]: r for r in self._read_all()}
+        self.rows = held_rows(out_dir, set_aside_damaged=True)
         self._pending: list[dict] = []
         self._last = time.monotonic()
         self._n = 0
-
-    def _read_all(self) -> list[dict]:
-        rows = []
-        for path in _files(self.dir):
-            try:
-                rows += pq.read_table(path).to_pylist()
-            except (OSError, pa.ArrowInvalid):
-                os.replace(path, path + ".damaged")  # its runs are flown again
-        return rows
 
     @property
     def done(self) -> set[str]:
@@ -140,13 +131,16 @@ def _files(out_dir: str) -> list[str]:
     return out
 
 
-def held_rows(out_dir: str) -> dict[str, dict]:
-    """The rows ``out_dir`` holds, by run id, finished or not; nothing is written."""
+def held_rows(out_dir: str, set_aside_damaged: bool = False) -> dict[str, dict]:
+    """The rows ``out_dir`` holds, by run id (the first of a run seen twice), finished or not.
+    A file that cannot be read is skipped, or with ``set_aside_damaged`` renamed
+    ``*.damaged`` so that its runs are flown again; nothing else is written."""
     rows = {}
     for path in _files(out_dir):
         try:
             for r in pq.read_table(path).to_pylist():
                 rows.setdefault(r["run_id"], r)
         except (OSError, pa.ArrowInvalid):
-            continue
+            if set_aside_damaged:
+                os.replace(path, path + ".damaged")
     return rows
