@@ -302,6 +302,24 @@ def same_answers(got, want):
     assert stale == stale2
 
 
+def _damaged(draw, data: bytes, ways: list[str]) -> bytes:
+    """``data`` as it is (four to one against each of ``ways``) or damaged one way: a bit
+    flipped, cut short, garbage inserted, or garbage before it."""
+    what = draw(st.sampled_from(["none"] * 4 + ways))
+    if what == "flip" and data:
+        b = bytearray(data)
+        b[draw(st.integers(0, len(b) - 1))] ^= 1 << draw(st.integers(0, 7))
+        return bytes(b)
+    if what == "cut" and data:
+        return data[:draw(st.integers(0, len(data) - 1))]
+    if what == "garbage":
+        at = draw(st.integers(0, len(data)))
+        return data[:at] + draw(GARBAGE) + data[at:]
+    if what == "prefix":
+        return draw(GARBAGE) + data
+    return data
+
+
 @st.composite
 def sensor_datagram(draw):
     """Frames of sensor sets and stray messages, from one or several sources, maybe corrupted."""
@@ -314,20 +332,7 @@ def sensor_datagram(draw):
         else:
             how = draw(st.sampled_from(["v2"] * 8 + ["v1", "signed"]))
             parts.append(frame(m, sysid, compid, (seq + k) & 0xFF, how))
-    data = b"".join(parts)
-    what = draw(st.sampled_from(["none"] * 4 + ["flip", "cut", "garbage", "prefix"]))
-    if what == "flip" and data:
-        b = bytearray(data)
-        b[draw(st.integers(0, len(b) - 1))] ^= 1 << draw(st.integers(0, 7))
-        data = bytes(b)
-    elif what == "cut" and data:
-        data = data[:draw(st.integers(0, len(data) - 1))]
-    elif what == "garbage":
-        at = draw(st.integers(0, len(data)))
-        data = data[:at] + draw(GARBAGE) + data[at:]
-    elif what == "prefix":
-        data = draw(GARBAGE) + data
-    return data
+    return _damaged(draw, b"".join(parts), ["flip", "cut", "garbage", "prefix"])
 
 
 @FAST
@@ -370,18 +375,7 @@ def actuator_datagram(draw, tu):
     sysid, compid = draw(ids), draw(ids)
     parts = [frame(m, sysid, compid, k, draw(st.sampled_from(["v2"] * 6 + ["v1", "signed"])))
              for k, m in enumerate(msgs)]
-    data = b"".join(parts)
-    what = draw(st.sampled_from(["none"] * 4 + ["flip", "cut", "garbage"]))
-    if what == "flip" and data:
-        b = bytearray(data)
-        b[draw(st.integers(0, len(b) - 1))] ^= 1 << draw(st.integers(0, 7))
-        data = bytes(b)
-    elif what == "cut" and data:
-        data = data[:draw(st.integers(0, len(data) - 1))]
-    elif what == "garbage":
-        at = draw(st.integers(0, len(data)))
-        data = data[:at] + draw(GARBAGE) + data[at:]
-    return data
+    return _damaged(draw, b"".join(parts), ["flip", "cut", "garbage"])
 
 
 @FAST

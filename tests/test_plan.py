@@ -17,6 +17,7 @@ from airship.mission import geodesy as geo
 from airship.mission import items as M
 from airship.mission import plan as PF
 from airship.mission import wpl as MF
+from test_missionfile import same_item
 
 d = mav.dialect
 CLI = [sys.executable, "-m", "gcs_tools.cli"]
@@ -25,17 +26,6 @@ HOMES = [geo.Home(), geo.Home(47.1, 8.5, 400.25), geo.Home(-33.9, 151.2, 12.3)]
 
 def run(*args, timeout=120):
     return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=timeout)
-
-
-def same_item(a: M.MissionItem, b: M.MissionItem) -> bool:
-    """Field-by-field equality with NaN equal to NaN."""
-    for f in ("command", "frame", "param1", "param2", "param3", "param4", "x", "y", "z",
-              "autocontinue"):
-        u, v = getattr(a, f), getattr(b, f)
-        if not (u == v or (isinstance(u, float) and isinstance(v, float)
-                           and math.isnan(u) and math.isnan(v))):
-            return False
-    return True
 
 
 def f32(x: float) -> float:
