@@ -79,6 +79,11 @@ TABLE: tuple[Param, ...] = (
        "largest acceleration of the joining's offset, per axis"),
     _p("GUID_JOIN_VEL", float, "m/s", 0.1, 20.0, 2.0,
        "largest speed of the joining's offset, per axis"),
+    _p("GUID_BANK_FREE", int, "", 0, 1, 0,
+       "1: the bank floats on the pendulum, carrying the roll moment of the tilted "
+       "differential thrust and of the estimated disturbance; 0: the surfaces hold it"),
+    _p("GUID_BANK_TAU", float, "s", 0.0, 120.0, 10.0, "time constant of the floating bank"),
+    _p("GUID_BANK_MAX", float, "deg", 0.0, 45.0, 15.0, "largest floating bank"),
     _p("GUID_PSI_MAX", float, "deg", 0.0, 90.0, 30.0,
        "largest heading correction c_psi e_perp"),
     _p("GUID_BETA_TAU", float, "s", 0.0, 60.0, 5.0, "time constant of the sideslip filter"),

@@ -211,3 +211,36 @@ def test_the_core_flies_a_joining_only_when_asked_and_logs_the_path():
             assert core.flown is sc.reference and (log.p_r == log.p_path).all()
         core.reference = sc.reference   # a new reference: a new joining at the next tick
         assert core.flown is None
+
+
+def test_floating_bank_is_where_the_pendulum_carries_the_roll_moment():
+    from autopilot.control import guidance
+
+    p = table.validated({"GUID_BANK_FREE": 1, "GUID_BANK_TAU": 0.0, "GUID_BANK_MAX": 15.0})
+    g, s = guidance.gains(p), np.zeros(1, guidance.STATE)
+    w_zg, theta = 53000 * 9.81 * 20.0, 0.05
+    moment = w_zg * np.cos(theta) * np.sin(np.radians(5.0))
+    assert guidance.bank_for_moment(g[0], s[0], 0.01, moment, theta, w_zg) == pytest.approx(
+        np.radians(5.0), rel=1e-12)
+    assert guidance.bank_for_moment(g[0], s[0], 0.01, -20 * moment, theta, w_zg) == pytest.approx(
+        -np.radians(15.0))                             # bounded by GUID_BANK_MAX
+    g["bank_tau"] = 10.0
+    s[0]["bank"] = 0.0
+    got = guidance.bank_for_moment(g[0], s[0], 1.0, moment, theta, w_zg)
+    assert got == pytest.approx(np.radians(5.0) * (1.0 - np.exp(-0.1)), rel=1e-12)
+
+
+def test_floating_bank_holds_scenario_one_where_the_level_bank_cannot():
+    """Scenario I at s = 0.03 (the trim with the bank free holds it at about 9 deg of bank):
+    BSMC2 with the roll put last and the bank floating ends within 2 m of the helix; with the
+    default weights and the bank held level it is more than 100 m off (guidance §7.11,
+    allocation §9.4)."""
+    from gcs_tools.sim import fly
+    from gcs_tools.studies.metrics import metrics
+
+    sc = get_scenario("I", disturbance_scale=0.03)
+    level = metrics(fly("bsmc2", sc, V.PAPER_DT, params={"CTRL_AW": 1}))
+    floating = metrics(fly("bsmc2", sc, V.PAPER_DT, params={
+        "CTRL_AW": 1, "ALLOC_W_L": 1e7, "GUID_BANK_FREE": 1}))
+    assert floating["lost_control_at_s"] is None and floating["steady_rms_error_m"] < 2.0
+    assert level["steady_rms_error_m"] > 100.0

@@ -269,6 +269,9 @@ def tick(core, meas, ref, P, M, Minv, log):
     eta, v_n, v_air_n = kinematics(meas)
     g = guidance.step(c.guid_gains, c.guid, max(dt, 1e-3), p_n, v_n, meas[S.S_BETA], p_r, v_r,
                       a_r)
+    if c.guid_gains.bank_free:                         # guidance §7.11
+        g.eta_d[0] += guidance.floating_bank(c.guid_gains, c.guid, max(dt, 1e-3), c.act,
+                                             meas[S.S_AIRSPEED], c.ndo.f_hat, M, eta[1], P)
     v_w = (0.0, 0.0, 0.0)
     if c.wind_gains.on:
         v_w = observers.wind_update(c.wind_gains, c.wind, dt_obs, p_n, v_air_n)

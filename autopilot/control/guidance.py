@@ -27,7 +27,9 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from airship.physics import dynamics as D
 from airship.physics import frames
+from airship.physics import vehicle as V
 from airship.physics.constants import DEG, G0
 
 GAINS = np.dtype([
@@ -41,6 +43,9 @@ GAINS = np.dtype([
     ("psi_max", np.float64),    # rad, bound on the heading correction
     ("beta_tau", np.float64),   # s, sideslip filter (0: none)
     ("dd_tau", np.float64),     # s, filter of the command rate's derivative
+    ("bank_free", np.bool_),    # the bank floats on the pendulum (GUID_BANK_FREE)
+    ("bank_tau", np.float64),   # s, filter of the floating bank
+    ("bank_max", np.float64),   # rad, bound on the floating bank
 ])
 """The guider's constants, SI."""
 
@@ -49,6 +54,7 @@ STATE = np.dtype([
     ("has_psi", np.bool_), ("psi", np.float64),        # the last heading command, unwrapped
     ("has_rate", np.bool_), ("rate", np.float64, 3),   # the filtered command rate, rad/s
     ("ddot", np.float64, 3),                           # the command's second derivative
+    ("bank", np.float64),                              # the floating bank, rad
 ])
 """What the guider carries from tick to tick (all False / zero before the first)."""
 
@@ -72,7 +78,37 @@ def gains(p: dict) -> np.ndarray:
     g["phi_ff"], g["pitch_ref"] = bool(p["GUID_PHI_FF"]), bool(p["GUID_PITCH_REF"])
     g["v_max"], g["psi_max"] = p["GUID_VMAX"], p["GUID_PSI_MAX"] * DEG
     g["beta_tau"], g["dd_tau"] = p["GUID_BETA_TAU"], p["GUID_DD_TAU"]
+    g["bank_free"] = bool(p["GUID_BANK_FREE"])
+    g["bank_tau"], g["bank_max"] = p["GUID_BANK_TAU"], p["GUID_BANK_MAX"] * DEG
     return g
+
+
+@njit(cache=True)
+def bank_for_moment(g, s, dt, roll_moment, theta, w_zg):
+    """The bank at which the pendulum carries ``roll_moment`` (N m), filtered and bounded
+    (§7.11): the hull's weight W acts z_G below its centre of volume, so a bank phi gives the
+    roll moment -W z_G sin(phi) cos(theta), and a roll moment L is held by banking to
+    sin(phi_b) = L / (W z_G cos(theta)) instead of by the surfaces."""
+    c = math.cos(theta)
+    x = roll_moment / (w_zg * c) if w_zg * c > 0.0 else 0.0
+    target = math.asin(min(1.0, max(-1.0, x)))
+    target = min(g.bank_max, max(-g.bank_max, target))
+    if g.bank_tau > 0.0:
+        s.bank += (1.0 - math.exp(-dt / g.bank_tau)) * (target - s.bank)
+    else:
+        s.bank = target
+    return s.bank
+
+
+@njit(cache=True)
+def floating_bank(g, s, dt, act, airspeed, f_hat, M, theta, P):
+    """The floating bank (§7.11) for the roll moment of the last command ``act`` (7,) at the
+    measured ``airspeed`` and of the estimated disturbance M ``f_hat`` (6,)."""
+    qbar = 0.5 * P[V.I_RHO] * airspeed**2
+    roll = D.f_control(act, qbar, P)[D.AX_L]
+    for j in range(6):
+        roll += M[D.AX_L, j] * f_hat[j]
+    return bank_for_moment(g, s, dt, roll, theta, P[V.I_W] * P[V.I_ZG])
 
 
 @njit(cache=True)

@@ -23,7 +23,10 @@ def add_parser(sub) -> None:
     p.add_argument("--controllers", nargs="+", default=None, metavar="NAME",
                    help="ready parameter sets (default: all eight)")
     p.add_argument("--settings", nargs="+", default=None, metavar="NAME",
-                   help="settings to fly: paper, bounded, joined, actuated (default: all four)")
+                   help="settings to fly: paper, bounded, joined, actuated, floating "
+                        "(default: all five)")
+    p.add_argument("--fresh", action="store_true",
+                   help="fly every flight again instead of reusing those of OUT/edge.json")
     p.add_argument("--results-md", default=None, metavar="FILE",
                    help="also write the report into FILE between its edge markers "
                         "(docs/results.md)")
@@ -63,7 +66,7 @@ def cmd_edge(args) -> int:
 
     try:
         run_edge(args.out, args.workers, args.duration, controllers, settings,
-                 args.results_md, progress)
+                 args.results_md, progress, args.fresh)
     except OSError as exc:
         return _fail(f"cannot write the results: {exc}", 1)
     print(f"airship edge: wrote {args.out}/edge.json and {args.out}/report.md")

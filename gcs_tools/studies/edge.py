@@ -9,7 +9,10 @@ Each study flies the eight controllers in process (:func:`gcs_tools.sim.fly`) un
 - ``bounded``: the same with anti-windup (CTRL_AW 1, docs/spec/control.md §11.8, §13.3);
 - ``joined``: anti-windup and a joining path onto the helix (GUID_JOIN 1, guidance §7.10);
 - ``actuated``: ``joined`` on the assumed propeller and tilt dynamics (profile
-  ``paper-dt-act``, dynamics §5.1).
+  ``paper-dt-act``, dynamics §5.1);
+- ``floating``: anti-windup, the bank floating on the pendulum (GUID_BANK_FREE 1, guidance
+  §7.11) and the roll put after the other channels in the allocation (ALLOC_W_L 1e7, ten times
+  the typical roll demand of the defaults: allocation §9.4).
 
 The studies, as the metrics of :mod:`gcs_tools.studies.metrics` answer them:
 
@@ -27,7 +30,10 @@ The studies, as the metrics of :mod:`gcs_tools.studies.metrics` answer them:
 
 Everything goes to ``OUT/edge.json`` and ``OUT/report.md``; with ``results_md`` the report
 also replaces the part of that file between its two markers. The flights are independent and
-run in a process pool.
+run in a process pool. Re-running into the same ``OUT`` reuses every flight of ``edge.json``
+with the same setting (profile and parameters), controller, scenario, scale, start and
+duration, so adding a setting flies only its flights (``fresh`` flies everything again: after a
+change of the code that flies them).
 """
 
 from __future__ import annotations
@@ -52,10 +58,11 @@ SETTINGS = {
     "bounded": ("paper-dt", {"CTRL_AW": 1}),
     "joined": ("paper-dt", {"CTRL_AW": 1, "GUID_JOIN": 1, "GUID_JOIN_ACC": 0.1}),
     "actuated": ("paper-dt-act", {"CTRL_AW": 1, "GUID_JOIN": 1, "GUID_JOIN_ACC": 0.1}),
+    "floating": ("paper-dt", {"CTRL_AW": 1, "GUID_BANK_FREE": 1, "ALLOC_W_L": 1e7}),
 }
-SPREAD_SETTINGS = ("paper", "bounded", "joined")
+SPREAD_SETTINGS = ("paper", "bounded", "joined", "floating")
 """The settings of the spread (the others fly its unmoved start only)."""
-BISECT_SETTINGS = ("paper", "joined")
+BISECT_SETTINGS = ("paper", "joined", "floating")
 """The settings whose holdable scale is bisected."""
 SCALE = 0.0127
 HIGH_SCALE = 0.03
@@ -95,6 +102,35 @@ def fly_one(job: dict) -> dict:
     return {**job, **{k: m[k] for k in KEEP}}
 
 
+def job_key(job: dict) -> str:
+    """What makes two flights the same: the setting's name, profile and parameters, the
+    controller, scenario, scale, start and duration."""
+    return json.dumps([job["setting"], SETTINGS.get(job["setting"]), job["controller"],
+                       job["scenario"], job["scale"], job.get("start", 0), job["duration"]])
+
+
+def known_flights(path: pathlib.Path) -> tuple[list[dict], list[dict]]:
+    """The flights and the bisected holdable scales of an earlier ``edge.json`` whose settings
+    are still defined as they were (none if there is no readable file)."""
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return [], []
+    if not isinstance(old, dict):
+        return [], []
+    same = {k for k, v in old.get("settings", {}).items()
+            if k in SETTINGS and [v.get("profile"), v.get("params")] == list(SETTINGS[k])}
+    rows = old.get("flights") or [r for key in ("spread", "nominal", "scenarios", "scale_003")
+                                  for r in old.get(key, [])]
+    duration = old.get("duration_s")
+    holdable = [{**r, "bisect": list(BISECT), "duration": duration}
+                for r in old.get("holdable", []) if isinstance(r, dict)
+                and r.get("setting") in same and r.get("bisect", list(BISECT)) == list(BISECT)
+                and r.get("duration", duration) == duration]
+    return ([r for r in rows if isinstance(r, dict) and r.get("setting") in same
+             and "duration" in r], holdable)
+
+
 def _holds(r: dict) -> bool:
     return (r["lost_control_at_s"] is None and r["steady_rms_error_m"] is not None
             and r["steady_rms_error_m"] < HOLD_STEADY)
@@ -104,20 +140,23 @@ class Study:
     """The studies' flights on a pool of ``workers`` processes; ``duration`` s each."""
 
     def __init__(self, workers: int, duration: float = 600.0, controllers=CONTROLLERS,
-                 settings=tuple(SETTINGS), progress=None):
+                 settings=tuple(SETTINGS), progress=None, known=(), known_holdable=()):
         self.workers, self.duration = workers, duration
         self.controllers, self.settings = tuple(controllers), tuple(settings)
         self.progress = progress
         self.flown = 0
+        self.flights = {job_key(r): r for r in known}  # every flight, flown or reused
+        self.holdable = {(r["setting"], r["controller"]): r for r in known_holdable}
 
     def _run(self, pool, jobs: list[dict]) -> list[dict]:
-        out = []
-        for r in pool.map(fly_one, [{**j, "duration": self.duration} for j in jobs]):
-            out.append(r)
+        jobs = [{**j, "duration": self.duration} for j in jobs]
+        todo = [j for j in jobs if job_key(j) not in self.flights]
+        for r in pool.map(fly_one, todo):
+            self.flights[job_key(r)] = r
             self.flown += 1
             if self.progress is not None:
                 self.progress(self.flown)
-        return out
+        return [self.flights[job_key(j)] for j in jobs]
 
     def run(self) -> dict:
         c, s = self.controllers, self.settings
@@ -142,13 +181,13 @@ class Study:
         res["scenarios"] += [r for r in res["spread"] if r["start"] == 0]
         return {"settings": {k: {"profile": p, "params": v} for k, (p, v) in SETTINGS.items()
                              if k in s},
-                "duration_s": self.duration, **res}
+                "duration_s": self.duration, **res, "flights": list(self.flights.values())}
 
     def _bisect(self, pool) -> list[dict]:
         """The largest holdable scale per (setting, controller), bisecting all at once."""
         lo0, hi0, steps = BISECT
         keys = [(st, x) for st in self.settings if st in BISECT_SETTINGS
-                for x in self.controllers]
+                for x in self.controllers if (st, x) not in self.holdable]
         bracket = {k: (lo0, hi0) for k in keys}
         for _ in range(steps):
             mids = {k: 0.5 * (lo + hi) for k, (lo, hi) in bracket.items()}
@@ -157,8 +196,11 @@ class Study:
             for k, r in zip(keys, got, strict=True):
                 lo, hi = bracket[k]
                 bracket[k] = (mids[k], hi) if _holds(r) else (lo, mids[k])
-        return [{"setting": k[0], "controller": k[1], "holds_up_to": lo, "fails_at": hi}
-                for k, (lo, hi) in bracket.items()]
+        found = {k: {"setting": k[0], "controller": k[1], "holds_up_to": lo, "fails_at": hi,
+                     "bisect": list(BISECT), "duration": self.duration}
+                 for k, (lo, hi) in bracket.items()}
+        return [found.get(k) or self.holdable[k] for k in (
+            (st, x) for st in self.settings if st in BISECT_SETTINGS for x in self.controllers)]
 
 
 # -- the report ---------------------------------------------------------------------------------
@@ -286,12 +328,15 @@ def splice(path: pathlib.Path, text: str) -> None:
 
 def run_edge(out: str, workers: int | None = None, duration: float = 600.0,
              controllers=CONTROLLERS, settings=tuple(SETTINGS), results_md: str | None = None,
-             progress=None) -> dict:
+             progress=None, fresh: bool = False) -> dict:
     """Fly the studies, write ``out``/edge.json and ``out``/report.md (and splice the report
-    into ``results_md``); returns the results."""
-    res = Study(workers or os.cpu_count() or 1, duration, controllers, settings,
-                progress).run()
+    into ``results_md``); returns the results. The flights already in ``out``/edge.json are
+    reused unless ``fresh``."""
     d = pathlib.Path(out)
+    known, holdable = ([], []) if fresh else known_flights(d / "edge.json")
+    holdable = [r for r in holdable if r["duration"] == duration]
+    res = Study(workers or os.cpu_count() or 1, duration, controllers, settings,
+                progress, known, holdable).run()
     d.mkdir(parents=True, exist_ok=True)
     (d / "edge.json").write_text(json.dumps(res, indent=1) + "\n")
     text = report(res)
