@@ -162,6 +162,11 @@ TABLE: tuple[Param, ...] = (
        "HOLD and the end of a mission keep station on a circle of this radius"),
     _p("MIS_JOIN_DIST", float, "m", 0.0, 10000.0, 200.0,
        "first item this close at AUTO: the reference starts on it (no approach leg)"),
+    # Arming: ArduPilot's ARMING_CHECK (docs/ground-stations.md, "Arming checks").
+    _p("ARMING_CHECK", int, "", 0, 2**25 - 1, 1,
+       "pre-arm checks, ArduPilot's bitmask (bits 0-24, MAVProxy's `arm check`): 1 all, 0 "
+       "none (arming then warns), else bit 14 (16384) the mission check (AUTO needs a "
+       "mission); sensor data are needed whatever it says"),
     # Failsafe.
     _p("FS_TIMEOUT", float, "s", 0.1, 60.0, 2.0,
        "SITL link quiet this long (wall clock): failsafe, STATUSTEXT, recovery when back"),

@@ -63,6 +63,16 @@ class MavProxy:
         raise AssertionError("MAVProxy never printed what was expected; last lines:\n"
                              + "\n".join(self.seen[-25:]))
 
+    def drain(self, quiet: float = 0.3) -> list[str]:
+        """Every console line printed so far, until ``quiet`` s pass without one, taken into
+        :attr:`seen`; :attr:`seen` is returned (what MAVProxy printed since it started, as far
+        as this driver has read it)."""
+        while True:
+            try:
+                self.seen.append(self.lines.get(timeout=quiet))
+            except queue.Empty:
+                return self.seen
+
     def close(self) -> None:
         self.proc.terminate()
         try:

@@ -20,7 +20,11 @@ and AUTO's fall back to HOLD (nothing left to fly) leave it as it was, so a stat
 mode flown from the mode asked for (MAVLink's CURRENT_MODE.intended_custom_mode).
 
 Disarmed, every actuator rests (no thrust, no tilt, surfaces centred) and the controller does
-not run. Arming needs sensor data (a pre-arm check); the mode may be chosen before arming. The
+not run. Arming runs the pre-arm checks ArduPilot's ARMING_CHECK asks for (a bitmask: 1 all,
+0 none, else the checks whose bits are set): AUTO needs a mission (the Mission bit). Sensor
+data are needed whatever it says, as ArduPilot's mandatory checks (the attitude, position and
+altitude estimates) run with every check off; arming with ARMING_CHECK 0 says "Warning:
+Arming Checks Disabled", ArduPilot's words. The mode may be chosen before arming. The
 controller starts afresh at the first armed tick, and the reference of the mode is built at
 the first tick in it, from the measured position and velocity: a flight armed at t = 0 in AUTO
 is the in-process loop's flight exactly.
@@ -51,6 +55,13 @@ MODE_NUMBERS = {name: num for num, name in MODES.items()}
 MANUAL, AUTO, HOLD = MODE_NUMBERS["MANUAL"], MODE_NUMBERS["AUTO"], MODE_NUMBERS["HOLD"]
 FLOWN = (MANUAL, AUTO, HOLD)
 FS_GCS_OFF, FS_GCS_HOLD, FS_GCS_CONTINUE, FS_GCS_DISARM = range(4)  # FS_GCS_ENABLE
+ARMING_CHECK_ALL = 1 << 0
+ARMING_CHECK_MISSION = 1 << 14
+"""The bits of ARMING_CHECK the airship reads, ArduPilot's (``AP_Arming::Check``): ALL, and
+MISSION for AUTO's mission. The other bits name checks of what the airship does not have
+(barometer, compass, RC, battery, ...): they are taken and check nothing."""
+CHECKS_DISABLED = "Warning: Arming Checks Disabled"
+"""What arming says with ARMING_CHECK 0 (ArduPilot's ``AP_Arming::arm``)."""
 REFERENCES = ("mission", "helix")
 
 
@@ -135,14 +146,24 @@ class Vehicle:
     def arm_check(self) -> str:
         """Why :meth:`arm` would be refused now ("PreArm: ..."), or "" when it would be
         accepted (also when already armed: the pre-arm state ground stations show, SYS_STATUS's
-        PREARM_CHECK bit, is "always healthy when armed")."""
+        PREARM_CHECK bit, is "always healthy when armed").
+
+        Sensor data are checked always (ArduPilot's mandatory checks), the mission as
+        ARMING_CHECK says (:meth:`check_enabled`)."""
         if self.armed:
             return ""
         if self.measurement is None:
             return "PreArm: no sensor data from the SITL"
-        if self.mode == AUTO and not self._auto_ready():
+        if (self.check_enabled(ARMING_CHECK_MISSION) and self.mode == AUTO
+                and not self._auto_ready()):
             return "PreArm: AUTO needs a mission"
         return ""
+
+    def check_enabled(self, check: int) -> bool:
+        """Whether ARMING_CHECK asks for the pre-arm check of bit ``check``: every check when
+        it has ARMING_CHECK_ALL, else those whose bits it has (``AP_Arming::check_enabled``)."""
+        mask = int(self.params["ARMING_CHECK"])
+        return bool(mask & (ARMING_CHECK_ALL | check))
 
     def arm(self) -> Outcome:
         if self.armed:
@@ -153,7 +174,10 @@ class Vehicle:
         self.armed = True
         self._core = None  # a fresh controller at the first armed tick
         self._fresh_reference = True
-        return Outcome(True, "armed", (Say(Severity.INFO, f"Armed in {MODES[self.mode]}"),))
+        said = (Say(Severity.INFO, f"Armed in {MODES[self.mode]}"),)
+        if int(self.params["ARMING_CHECK"]) == 0:  # ArduPilot says it before "Arming motors"
+            said = (Say(Severity.WARNING, CHECKS_DISABLED),) + said
+        return Outcome(True, "armed", said)
 
     def disarm(self) -> Outcome:
         if not self.armed:

@@ -1,12 +1,12 @@
 """Commands of the ground link: COMMAND_LONG and COMMAND_INT, and SET_MODE.
 
 Each command is answered by a COMMAND_ACK to the sender: COMPONENT_ARM_DISARM, DO_SET_MODE
-(and the SET_MODE message), DO_SET_STANDARD_MODE, REQUEST_MESSAGE (AVAILABLE_MODES by index),
-REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION (MAVProxy still asks),
-SET/GET_MESSAGE_INTERVAL, DO_SET_MISSION_CURRENT, DO_CHANGE_SPEED (refused: see
-:meth:`CommandProtocol._change_speed`). A refusal is DENIED (or TEMPORARILY_REJECTED, or FAILED
-for a standard mode the airship does not fly, as the standard modes protocol asks) with a
-STATUSTEXT saying why; an unknown command is UNSUPPORTED.
+(and the SET_MODE message), DO_SET_STANDARD_MODE, REQUEST_MESSAGE (AVAILABLE_MODES by index,
+COMPONENT_METADATA and COMPONENT_INFORMATION), REQUEST_AUTOPILOT_CAPABILITIES,
+GET_HOME_POSITION (MAVProxy still asks), SET/GET_MESSAGE_INTERVAL, DO_SET_MISSION_CURRENT,
+DO_CHANGE_SPEED (refused: see :meth:`CommandProtocol._change_speed`). A refusal is DENIED
+(or TEMPORARILY_REJECTED, or FAILED for a standard mode the airship does not fly, as the
+standard modes protocol asks) with a STATUSTEXT saying why; an unknown command is UNSUPPORTED.
 
 **DO_SET_MODE** carries a custom mode in param2. Two numberings arrive here:
 
@@ -27,8 +27,17 @@ every station. SET_MESSAGE_INTERVAL and GET_MESSAGE_INTERVAL set and read the st
 station that asks (:class:`autopilot.link.gcs_stations.Station`); one the full station table
 turned away is TEMPORARILY_REJECTED.
 
+**REQUEST_MESSAGE** (and REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION) is answered
+ACCEPTED and then the message, to the asker: the streams and AUTOPILOT_VERSION as the link
+builds them (:data:`autopilot.link.gcs_messages.OFFERED`; TEMPORARILY_REJECTED while there is
+nothing to say yet), AVAILABLE_MODES by index, and COMPONENT_METADATA (397) and
+COMPONENT_INFORMATION (395), which name the general metadata file the MAVFTP mixin serves;
+DENIED for any other message. Every request is told first to the parameter protocol: the
+messages a station asks for show the integer encoding it reads (:mod:`autopilot.link.gcs_params`).
+
 A mixin of :class:`autopilot.link.gcs.GcsLink`: it uses the link's ``vehicle``, ``missions``,
-``stations``, ``codec``, ``_send``, ``statustext``, ``say``, ``_build`` and ``_changes``.
+``stations``, ``codec``, ``_send``, ``statustext``, ``say``, ``_build`` and ``_changes``, the
+parameter protocol's ``_request_shows`` and the MAVFTP mixin's ``_metadata_message``.
 """
 
 from __future__ import annotations
@@ -51,8 +60,14 @@ is AUTO."""
 RETURN_REFUSED = ("Return refused: no RTL here; HOLD circles where the airship is, and a "
                   "mission to home flies there in AUTO")
 _TABLE_FULL = "station table full (GCS_STATIONS_MAX): no streams to set for this station"
-_PER_STATION = (d.MAV_CMD_SET_MESSAGE_INTERVAL, d.MAV_CMD_GET_MESSAGE_INTERVAL)
+_PER_STATION = (d.MAV_CMD_SET_MESSAGE_INTERVAL, d.MAV_CMD_GET_MESSAGE_INTERVAL,
+                d.MAV_CMD_REQUEST_MESSAGE, d.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+                d.MAV_CMD_GET_HOME_POSITION)
 """Commands whose handler takes the asking station's address too."""
+_NAMED_REQUESTS = {d.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: d.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                   d.MAV_CMD_GET_HOME_POSITION: d.MAVLINK_MSG_ID_HOME_POSITION}
+"""Requests whose command names the message (REQUEST_MESSAGE's param1 does for the others)."""
+METADATA_MESSAGES = (mav.MSG_ID_COMPONENT_METADATA, mav.MSG_ID_COMPONENT_INFORMATION)
 SPEED_REFUSED = ("DO_CHANGE_SPEED refused: the reference's speed is fixed when it is built "
                  "(MIS_SPEED, or a DO_CHANGE_SPEED item of the mission)")
 
@@ -158,11 +173,19 @@ class CommandProtocol:
         return (d.MAV_RESULT_ACCEPTED if out.ok else d.MAV_RESULT_DENIED, out.text, out.said,
                 ())
 
-    def _request_message(self, msg):
+    def _request_message(self, msg, addr):
+        """A message asked for: REQUEST_MESSAGE's param1, or the one its command names."""
         cmd = msg.command
-        mid = {d.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: d.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
-               d.MAV_CMD_GET_HOME_POSITION: d.MAVLINK_MSG_ID_HOME_POSITION}.get(
-                   cmd, _integer(msg.param1))
+        if cmd in _NAMED_REQUESTS:
+            mid = asked = _NAMED_REQUESTS[cmd]
+        else:
+            mid = _integer(msg.param1)
+            # The parameter protocol's note and the metadata messages take param1's whole
+            # part (397.5 asks for 397); the other messages need a whole number.
+            asked = int(msg.param1) if math.isfinite(msg.param1) else None
+        self._request_shows(asked, addr)
+        if asked in METADATA_MESSAGES:
+            return d.MAV_RESULT_ACCEPTED, "", (), (self._metadata_message(asked),)
         if mid == d.MAVLINK_MSG_ID_AVAILABLE_MODES:
             return self._available_modes(msg.param2)
         if mid not in OFFERED:

@@ -4,7 +4,8 @@ Streams on the wall clock, stamped with the simulation's time (``time_boot_ms``)
 SYS_STATUS, CURRENT_MODE, HOME_POSITION, GPS_RAW_INT and EXTENDED_SYS_STATE at 1 Hz, ATTITUDE,
 LOCAL_POSITION_NED, GLOBAL_POSITION_INT (geodetic from the HOME_* parameters), VFR_HUD,
 NAV_CONTROLLER_OUTPUT and SERVO_OUTPUT_RAW at SCHED_GCS_HZ, MISSION_CURRENT at 1 Hz;
-AUTOPILOT_VERSION and AVAILABLE_MODES on request (docs/ground-stations.md).
+AUTOPILOT_VERSION and AVAILABLE_MODES on request (docs/ground-stations.md); COMPONENT_METADATA
+and COMPONENT_INFORMATION, on request too, are the MAVFTP mixin's (:mod:`autopilot.link.gcs_ftp`).
 
 - **Changes at once.** :meth:`VehicleMessages._changes`, which the link calls at every look
   at its streams (every 10 ms of wall time at most), finds a new mode, arming or health state
@@ -80,8 +81,9 @@ DEFAULT_STREAMS = {
     d.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
 }
 OFFERED = set(DEFAULT_STREAMS) | {d.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
-"""Messages the link sends on request (REQUEST_MESSAGE) and at a set interval; AVAILABLE_MODES
-is answered on request only (:mod:`autopilot.link.gcs_commands`)."""
+"""Messages the link sends on request (REQUEST_MESSAGE) and at a set interval; AVAILABLE_MODES,
+COMPONENT_METADATA and COMPONENT_INFORMATION are answered on request only
+(:mod:`autopilot.link.gcs_commands`)."""
 
 
 class FlownMode(NamedTuple):

@@ -30,19 +30,16 @@ So the link encodes per station (per UDP address), by what the station has shown
 The capability bits tell a station that reads them (and so has shown byte-wise) the truth.
 
 A mixin of :class:`autopilot.link.gcs.GcsLink`: it uses the link's ``vehicle``, ``codec``,
-``peers``, ``_send``, ``statustext``, ``on_param_change`` and ``refused``; it is first in the
-link's bases, and :meth:`ParamProtocol._command` looks at REQUEST_MESSAGE before the command
-protocol answers it (the metadata messages are the MAVFTP mixin's).
+``peers``, ``_send``, ``statustext``, ``on_param_change`` and ``refused``. The command
+protocol tells it of every message a station asks for (:meth:`ParamProtocol._request_shows`)
+before it answers the request; the MAVFTP mixin of the ``@PARAM/`` files a station opens.
 """
 
 from __future__ import annotations
 
-import math
 import struct
 
 from airship.io import mavlink as mav
-from autopilot.link.component_messages import (MSG_ID_COMPONENT_INFORMATION,
-                                               MSG_ID_COMPONENT_METADATA)
 from params import table
 
 d = mav.dialect
@@ -59,8 +56,9 @@ _F32, _U32 = struct.Struct("<f"), struct.Struct("<I")
 _INT_TYPES = {d.MAV_PARAM_TYPE_UINT8: (8, False), d.MAV_PARAM_TYPE_INT8: (8, True),
               d.MAV_PARAM_TYPE_UINT16: (16, False), d.MAV_PARAM_TYPE_INT16: (16, True),
               d.MAV_PARAM_TYPE_UINT32: (32, False), d.MAV_PARAM_TYPE_INT32: (32, True)}
-_METADATA = (MSG_ID_COMPONENT_METADATA, MSG_ID_COMPONENT_INFORMATION)
-_ASKS_BYTEWISE = (d.MAVLINK_MSG_ID_AUTOPILOT_VERSION, *_METADATA)
+_ASKS_BYTEWISE = (d.MAVLINK_MSG_ID_AUTOPILOT_VERSION, mav.MSG_ID_COMPONENT_METADATA,
+                  mav.MSG_ID_COMPONENT_INFORMATION)
+"""Messages only byte-wise clients ask for (the module doc)."""
 
 
 def _param_type(p: table.Param) -> int:
@@ -125,19 +123,12 @@ class ParamProtocol:
             gone = [a for a in known if a not in self.peers] or list(known)
             del known[gone[0]]
 
-    def _command(self, msg, addr) -> None:
-        """Note what a REQUEST_MESSAGE shows of the station, answer the metadata messages, and
-        leave every other command to the command protocol."""
-        requested = (d.MAVLINK_MSG_ID_AUTOPILOT_VERSION
-                     if msg.command == d.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES else
-                     int(msg.param1) if msg.command == d.MAV_CMD_REQUEST_MESSAGE
-                     and math.isfinite(msg.param1) else None)
-        if requested in _ASKS_BYTEWISE:
+    def _request_shows(self, mid: int | None, addr) -> None:
+        """The station at ``addr`` asks for message ``mid``: AUTOPILOT_VERSION and the
+        component metadata show a byte-wise client (taken when the station has shown nothing
+        yet)."""
+        if mid in _ASKS_BYTEWISE:
             self._station_shows(addr, BYTEWISE, decided=False)
-        if requested in _METADATA:
-            self._announce_metadata(msg.command, requested, msg, addr)
-            return
-        super()._command(msg, addr)
 
     # -- the protocol -----------------------------------------------------------------------
     def _param_message(self, mid: str, msg, addr) -> None:
