@@ -28,7 +28,7 @@ from pymavlink.generator import mavcrc, mavparse
 from airship.io import mavlink as mav
 from airship.physics import vehicle as V
 from autopilot.flight.vehicle import Vehicle
-from autopilot.link import component_messages as cm
+from airship.io import mavlink as cm
 from autopilot.link.gcs import GcsLink
 from autopilot.link.mavftp import DATA_MAX, HEADER, Err, Op
 from params import table
@@ -202,7 +202,7 @@ def fetch_metadata(station: RawStation, extras: dict, mid: int) -> tuple[dict, d
     CRC checked against what announced it."""
     station.send(D.MAVLink_command_long_message(1, 1, D.MAV_CMD_REQUEST_MESSAGE, 0, mid,
                                                 0, 0, 0, 0, 0, 0))
-    fields = cm.decode_payload(mid, station.raw_message(mid, extras))
+    fields = cm.decode_component_metadata(mid, station.raw_message(mid, extras))
     uri = fields.get("uri", fields.get("general_metadata_uri"))
     crc = fields.get("file_crc", fields.get("general_metadata_file_crc"))
     assert uri.startswith("mftp://")

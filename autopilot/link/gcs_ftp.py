@@ -10,8 +10,9 @@ parameter table by :mod:`params.metadata`,
 
 They are announced by COMPONENT_METADATA (QGroundControl asks for it first, MAVSDK only for
 it) and the deprecated COMPONENT_INFORMATION (QGroundControl's fallback), each answered to
-MAV_CMD_REQUEST_MESSAGE with the general file's URI and CRC
-(:mod:`autopilot.link.component_messages`).
+MAV_CMD_REQUEST_MESSAGE with the general file's URI and CRC (the messages are encoded in
+:mod:`airship.io.mavlink`; the request is the command protocol's,
+:mod:`autopilot.link.gcs_commands`).
 
 Everything else is refused at once with a NAK, in particular ArduPilot's ``@PARAM/param.pck``,
 which MAVProxy asks for first: it falls back to the parameter protocol immediately instead of
@@ -26,11 +27,9 @@ protocol's).
 from __future__ import annotations
 
 from airship.io import mavlink as mav
+from airship.io.mavlink import (MSG_ID_COMPONENT_INFORMATION, MSG_ID_COMPONENT_METADATA,
+                                ComponentInformationMessage, ComponentMetadataMessage)
 from autopilot.link import mavftp
-from autopilot.link.component_messages import (MSG_ID_COMPONENT_INFORMATION,
-                                               MSG_ID_COMPONENT_METADATA,
-                                               ComponentInformationMessage,
-                                               ComponentMetadataMessage)
 from autopilot.link.gcs_messages import FLIGHT_SW_VERSION
 from params import metadata
 
@@ -89,7 +88,3 @@ class FtpProtocol:
             return ComponentMetadataMessage(self.time_boot_ms, GENERAL_CRC, uri(GENERAL_PATH))
         return ComponentInformationMessage(self.time_boot_ms, GENERAL_CRC, uri(GENERAL_PATH))
 
-    def _announce_metadata(self, cmd: int, mid: int, msg, addr) -> None:
-        """MAV_CMD_REQUEST_MESSAGE for 397 or 395: ACCEPTED, then the message, to the asker."""
-        self._ack(cmd, d.MAV_RESULT_ACCEPTED, addr, msg)
-        self._send([self._metadata_message(mid)], to=addr)
