@@ -120,8 +120,8 @@ def known_flights(path: pathlib.Path) -> tuple[list[dict], list[dict]]:
         return [], []
     same = {k for k, v in old.get("settings", {}).items()
             if k in SETTINGS and [v.get("profile"), v.get("params")] == list(SETTINGS[k])}
-    rows = old.get("flights") or [r for key in ("spread", "nominal", "scenarios", "scale_003")
-                                  for r in old.get(key, [])]
+    rows = [r for key in ("spread", "nominal", "scenarios", "scale_003", "bisection")
+            for r in old.get(key, [])]
     duration = old.get("duration_s")
     holdable = [{**r, "bisect": list(BISECT), "duration": duration}
                 for r in old.get("holdable", []) if isinstance(r, dict)
@@ -147,6 +147,7 @@ class Study:
         self.flown = 0
         self.flights = {job_key(r): r for r in known}  # every flight, flown or reused
         self.holdable = {(r["setting"], r["controller"]): r for r in known_holdable}
+        self.bisection: list[dict] = []  # the bisection's flights (reused ones included)
 
     def _run(self, pool, jobs: list[dict]) -> list[dict]:
         jobs = [{**j, "duration": self.duration} for j in jobs]
@@ -181,7 +182,7 @@ class Study:
         res["scenarios"] += [r for r in res["spread"] if r["start"] == 0]
         return {"settings": {k: {"profile": p, "params": v} for k, (p, v) in SETTINGS.items()
                              if k in s},
-                "duration_s": self.duration, **res, "flights": list(self.flights.values())}
+                "duration_s": self.duration, **res, "bisection": self.bisection}
 
     def _bisect(self, pool) -> list[dict]:
         """The largest holdable scale per (setting, controller), bisecting all at once."""
@@ -193,6 +194,7 @@ class Study:
             mids = {k: 0.5 * (lo + hi) for k, (lo, hi) in bracket.items()}
             got = self._run(pool, [dict(setting=k[0], controller=k[1], scenario="I",
                                         scale=round(mids[k], 5)) for k in keys])
+            self.bisection += got
             for k, r in zip(keys, got, strict=True):
                 lo, hi = bracket[k]
                 bracket[k] = (mids[k], hi) if _holds(r) else (lo, mids[k])
