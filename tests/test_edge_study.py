@@ -58,3 +58,20 @@ def test_a_results_page_without_markers_is_refused_before_flying(tmp_path, capsy
     assert main(["edge", "--out", str(tmp_path / "o"), "--results-md", str(page)]) == 2
     assert "no <!-- edge:begin -->" in capsys.readouterr().err
     assert not (tmp_path / "o").exists() and page.read_text() == "no markers\n"
+
+
+def test_a_second_run_into_the_same_folder_reuses_its_flights(tmp_path):
+    out = str(tmp_path / "out")
+    first = edge.run_edge(out, workers=2, duration=20.0, controllers=("bsmc2",),
+                          settings=("paper",))
+    flown = []
+    again = edge.run_edge(out, workers=2, duration=20.0, controllers=("bsmc2",),
+                          settings=("paper", "bounded"), progress=flown.append)
+    # Only the new setting flies: its six starts, nominal, II and III (it is not bisected).
+    assert len(flown) == edge.STARTS + 3
+    assert [r for r in again["spread"] if r["setting"] == "paper"] == first["spread"]
+    assert [r for r in again["holdable"] if r["setting"] == "paper"] == first["holdable"]
+    flown.clear()
+    edge.run_edge(out, workers=2, duration=20.0, controllers=("bsmc2",), settings=("paper",),
+                  progress=flown.append, fresh=True)
+    assert len(flown) == edge.STARTS + 3 + edge.BISECT[2]
