@@ -23,7 +23,12 @@ MAVLink 2 signing (docs/signing.md): the key a ground station set with SETUP_SIG
 ``signing.json`` beside the parameters (owner only, atomic, the previous version kept; a damaged
 one falls back to that, then to no key, saying which); ``--signing-key-file`` installs a key
 from this machine, so that the link is never open to a first SETUP_SIGNING. ``--wipe`` keeps
-the key: removing it is deleting ``signing.json`` and ``signing.json.prev``.
+the key: removing it is deleting ``signing.json`` and ``signing.json.prev``. The signing
+timestamp is kept there every minute and at the end, so that it never goes back.
+
+The HIL link: the autopilot flies in the session of the SITL it first hears and takes no other
+session's datagrams (docs/sitl-interface.md); ``--hil-key-file`` signs it with MAVLink 2
+signing (the SITL's ``--hil-key-file`` names the same key) and takes only signed frames.
 
 Before its loop starts it loads the compiled kernels of the control tick and of the HIL link
 from numba's on-disk cache. The first start after an install or an upgrade compiles them
@@ -102,6 +107,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--signing-key-file", default=None, metavar="FILE",
                     help="install this MAVLink 2 signing key (64 hexadecimal digits, or a "
                          "key store of airship signing; all zeros: signing off) and keep it")
+    ap.add_argument("--hil-key-file", default=None, metavar="FILE",
+                    help="sign the HIL link with MAVLink 2 signing and take only frames "
+                         "signed with this 32-byte key (64 hexadecimal digits, or the 32 "
+                         "bytes; the SITL's --hil-key-file must name the same key)")
     ap.add_argument("--arm", action="store_true", help="arm at the first sensor data")
     ap.add_argument("--mode", default=None, help="start in this mode (MANUAL, HOLD, AUTO)")
     ap.add_argument("--realtime", action="store_true",
@@ -154,6 +163,7 @@ def main(argv=None) -> int:
                 p.unlink(missing_ok=True)
     params = store.ParamStore(state_dir / PARAMS_FILE, start)
     key, stamp, key_note = _signing_key(ap, args, state_dir / SIGNING_FILE)
+    hil_key, hil_key_note = _hil_key(ap, args)
     vehicle = Vehicle(V.get_profile(args.vehicle), params.values(), reference=args.reference,
                       arm_at_first_data=args.arm)
     say = _Announcer()
@@ -163,6 +173,9 @@ def main(argv=None) -> int:
     if key_note:
         say(Severity.WARNING, f"Signing: {key_note}")
         print(f"autopilot: signing: {key_note}", file=sys.stderr)
+    if hil_key_note:
+        say(Severity.WARNING, f"HIL signing: {hil_key_note}")
+        print(f"autopilot: --hil-key-file: {hil_key_note}", file=sys.stderr)
     sysid = int(vehicle.params["SYSID_THISMAV"])
     missions = _mission_server(state_dir / MISSION_FILE, vehicle, say, sysid)
     resume, note = store.load_last_good(state_dir / FLIGHT_FILE, store.FLIGHT_FORMAT,
@@ -202,7 +215,8 @@ def main(argv=None) -> int:
     try:
         loop = Autopilot(vehicle, gcs, hil_port, sitl_port, telemetry=telemetry,
                          realtime=args.realtime, speedup=args.speedup,
-                         flight_store=state_dir / FLIGHT_FILE, resume=resume)
+                         flight_store=state_dir / FLIGHT_FILE, resume=resume,
+                         hil_key=hil_key)
     except OSError as exc:
         print(f"autopilot: cannot bind UDP port {hil_port}: {exc.strerror}", file=sys.stderr)
         return 2
@@ -243,6 +257,19 @@ def _signing_key(ap, args, path: Path) -> tuple[bytes | None, int, str]:
         except OSError as exc:
             ap.error(f"--signing-key-file: cannot keep the key in {path}: {exc.strerror}")
     return store.load_key(path)
+
+
+def _hil_key(ap, args) -> tuple[bytes | None, str]:
+    """The HIL link's signing key of ``--hil-key-file`` (None: unsigned) and what to say about
+    its file; a file that is no key exits 2 via ``ap``."""
+    if args.hil_key_file is None:
+        return None, ""
+    from airship.io.signing import load_key_file
+
+    try:
+        return load_key_file(args.hil_key_file)
+    except ValueError as exc:
+        ap.error(f"--hil-key-file: {exc}")
 
 
 def flight_kernels() -> tuple:

@@ -9,8 +9,8 @@ afterwards loads them in well under a second. Run again, it loads them and says 
 Compiling is single-threaded, so on a cold cache and more than one core the work is split in
 two sides compiled at once, each in its own process: the control side (one control tick, the
 tick and all its blocks: more than half of the compiling) here, the plant side (the plant and
-its open-loop run, the wire's rounding, both ends of the HIL framing, the rest of the
-autopilot's warm-up) in a child process. Then
+its open-loop run, the wire's rounding, both ends of the HIL framing with a session, the rest
+of the autopilot's warm-up) in a child process. Then
 :func:`gcs_tools.sim.warm_kernels` runs here as it does alone: it loads what the sides
 compiled and compiles whatever they left, so the cache ends the same either way.
 
@@ -116,10 +116,12 @@ def warm_side(side: str) -> None:
         plant.lumped(np.zeros(3))
         uncertainty_force(plant)
         plant.run(np.tile(plant.act, (2, 1)))
-        sitl_end = hil_wire.SensorLink(mav.Codec(1, mav.dialect.MAV_COMP_ID_USER1), profile)
+        sitl_end = hil_wire.SensorLink(mav.Codec(1, mav.dialect.MAV_COMP_ID_USER1), profile,
+                                       session=hil_wire.new_session())
         autopilot_end = hil_wire.ActuatorLink(mav.Codec(1, 1), profile)
         m = autopilot_end.measurement(sitl_end.datagram(sample, 0))
-        sitl_end.answers(autopilot_end.answer(0, cmd, True, True, 10000), 0)
+        sitl_end.answers(autopilot_end.answer(0, cmd, True, True, 10000,
+                                              autopilot_end.session), 0)
         # The rest of the autopilot's warm-up (autopilot.__main__.warm_up) but the tick.
         sanity.sensor_fault(m.values, -1.0)
         frames.wrap_angles(np.zeros(3))

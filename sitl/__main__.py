@@ -2,11 +2,14 @@
 
 Lockstep by default (waits for the autopilot: any speed flies the same); ``--realtime
 --speedup X`` paces the plant on the wall clock instead. The plant holds its initial state
-until the autopilot arms (``--no-wait-armed`` starts at once). Truth (the disturbance the
-plant applies, the wind, the state) goes out over Zenoh (docs/telemetry.md), under
-``airship/<sysid>/sitl/``: ``--sysid`` is the system id of the vehicle it simulates, 1 + N for
-``--instance N`` by default, the default of that autopilot's SYSID_THISMAV (the SITL does not
-read the autopilot's parameters: give both the same id when SYSID_THISMAV is set).
+until the autopilot arms (``--no-wait-armed`` starts at once). Each start is a new HIL session,
+a random id every datagram carries and the autopilot echoes (docs/sitl-interface.md);
+``--hil-key-file`` signs the HIL link (MAVLink 2 signing) and takes only signed answers.
+Truth (the disturbance the plant applies, the wind, the state) goes out over Zenoh
+(docs/telemetry.md), under ``airship/<sysid>/sitl/``: ``--sysid`` is the system id of the
+vehicle it simulates, 1 + N for ``--instance N`` by default, the default of that autopilot's
+SYSID_THISMAV (the SITL does not read the autopilot's parameters: give both the same id when
+SYSID_THISMAV is set).
 """
 
 from __future__ import annotations
@@ -69,6 +72,10 @@ def build_parser() -> argparse.ArgumentParser:
                          "(default: as fast as the autopilot answers)")
     ap.add_argument("--no-wait-armed", action="store_true",
                     help="start the scenario at once instead of when the vehicle arms")
+    ap.add_argument("--hil-key-file", default=None, metavar="FILE",
+                    help="sign the HIL link with MAVLink 2 signing and take only frames "
+                         "signed with this 32-byte key (64 hexadecimal digits, or the 32 "
+                         "bytes; the autopilot's --hil-key-file must name the same key)")
     ap.add_argument("--telemetry", choices=("on", "off"), default="on",
                     help="truth over Zenoh")
     ap.add_argument("--zenoh-config", default=None, help="a Zenoh json5 config file")
@@ -83,6 +90,16 @@ def main(argv=None) -> int:
                           turbulence_seed=args.seed)
     except ValueError as exc:
         ap.error(str(exc))
+    hil_key = None
+    if args.hil_key_file is not None:
+        from airship.io.signing import load_key_file
+
+        try:
+            hil_key, note = load_key_file(args.hil_key_file)
+        except ValueError as exc:
+            ap.error(f"--hil-key-file: {exc}")
+        if note:
+            print(f"sitl: --hil-key-file: {note}", file=sys.stderr)
     sitl_port, ap_port = mav.hil_ports(args.instance)
     sitl_port = sitl_port if args.sitl_port is None else args.sitl_port
     ap_port = ap_port if args.autopilot_port is None else args.autopilot_port
@@ -92,7 +109,8 @@ def main(argv=None) -> int:
         print(f"sitl: telemetry: {exc}", file=sys.stderr)
         return 2
     try:
-        server = Server(V.get_profile(args.vehicle), sc, sitl_port, ap_port, truth=truth)
+        server = Server(V.get_profile(args.vehicle), sc, sitl_port, ap_port, truth=truth,
+                        hil_key=hil_key)
     except OSError as exc:
         print(f"sitl: cannot bind UDP port {sitl_port}: {exc.strerror}", file=sys.stderr)
         return 2

@@ -22,6 +22,14 @@ The socket is connected to the autopilot's HIL port (:class:`airship.io.udp.Peer
 stranger's datagram (a spoofed HIL_ACTUATOR_CONTROLS, say) never reaches the exchange; such
 datagrams are counted (``strangers`` in the final JSON's ``link``) and reported
 on stderr at most every STRANGERS_SAY_S s.
+
+The server owns the simulation's session (docs/sitl-interface.md, "Sessions"): a random id,
+drawn at its start, that every sensor datagram carries (announced as new until the autopilot
+answers in it) and that an answer must echo to be taken; answers of another session are
+counted (``other_session``) and reported the same way. With ``hil_key`` every frame is signed
+with MAVLink 2 signing and only answers signed with the key, not replayed, are taken (the
+codec's ``unsigned``, ``bad_signature``, ``replayed`` ... count the others); a resent datagram
+is signed anew.
 """
 
 from __future__ import annotations
@@ -91,11 +99,15 @@ class Server:
     """One plant behind one UDP socket."""
 
     def __init__(self, profile: VehicleProfile, scenario: Scenario, sitl_port: int,
-                 autopilot_port: int, truth=None):
+                 autopilot_port: int, truth=None, hil_key: bytes | None = None,
+                 session: int | None = None):
         self.profile = profile
         self.plant = Plant(profile, scenario.env, scenario.x0)
-        self.codec = mav.Codec(src_system=1, src_component=mav.dialect.MAV_COMP_ID_USER1)
-        self.link = hil_wire.SensorLink(self.codec, profile)
+        self.codec = mav.Codec(src_system=1, src_component=mav.dialect.MAV_COMP_ID_USER1,
+                               key=hil_key)
+        self.link = hil_wire.SensorLink(self.codec, profile, session=hil_wire.new_session()
+                                        if session is None else session)
+        self._told = (0, 0)  # other-session answers and signing refusals last reported
         self._sample, self._wind = np.empty(S.N_SENSORS), np.empty(3)
         self.stats = ServerStats()
         # Connected to the autopilot's port: no one else's datagram reaches the exchange.
@@ -105,6 +117,7 @@ class Server:
         self.stop = False
         self.stopped_waiting = False
         self.period = 0.0  # the autopilot's control period, s (channel 15)
+        self._told_at = -float("inf")
 
     def close(self) -> None:
         self.link_socket.close()
@@ -112,9 +125,35 @@ class Server:
     def watch_strangers(self) -> None:
         """Count the datagrams strangers sent to the SITL's port; say so on stderr, at most
         every STRANGERS_SAY_S s of wall time."""
-        news = self.link_socket.news(time.monotonic(), STRANGERS_SAY_S)
+        now = time.monotonic()
+        news = self.link_socket.news(now, STRANGERS_SAY_S)
         if news is not None:
             print(f"sitl: HIL port: {news}", file=sys.stderr, flush=True)
+        if now - self._told_at < STRANGERS_SAY_S:
+            return
+        refused = self.link.refused()
+        told = (self.link.other_session, sum(refused.values()))
+        if told[0] > self._told[0]:
+            print(f"sitl: HIL: {told[0] - self._told[0]} answers of another session dropped "
+                  f"(ours {self.session_name}), {told[0]} in all", file=sys.stderr,
+                  flush=True)
+        if told[1] > self._told[1]:
+            why = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in refused.items() if v)
+            print(f"sitl: HIL: {told[1] - self._told[1]} frames refused by signing ({why} in "
+                  "all)", file=sys.stderr, flush=True)
+        if told != self._told:
+            self._told, self._told_at = told, now
+
+    def link_stats(self) -> dict:
+        """The HIL link's counters: the codec's, strangers, the session and its refusals."""
+        return {**self.codec.stats(), "strangers": self.link_socket.strangers,
+                "session": self.session_name, "other_session": self.link.other_session,
+                "hil_signed": self.codec.key is not None}
+
+    @property
+    def session_name(self) -> str:
+        """The session id as the reports write it (six hexadecimal digits, or none)."""
+        return f"{self.link.session:06x}" if self.link.session else "none"
 
     def _datagram(self) -> tuple[int, bytes]:
         tu = mav.usec(self.plant.t)
@@ -148,9 +187,15 @@ class Server:
         t0 = time.monotonic()
         heard = t0
         tu, datagram = self._datagram()
+        announced = self.link.reset
         while not self.stop:
             self.watch_strangers()
             self.link_socket.send(datagram)
+            if self.link.reset != announced:  # answered in the session: no longer new
+                announced = self.link.reset
+                datagram = self.link.datagram(self._sample, tu)
+            else:
+                datagram = self.link.fresh(datagram)  # with a key: signed anew
             end = time.monotonic() + HOLD_RESEND
             while time.monotonic() < end:
                 stale = self.stats.stale
@@ -218,8 +263,9 @@ class Server:
             if self.truth is not None:
                 self.truth.publish(plant.t, plant)
         stats.wall_s = time.perf_counter() - t0
+        self._told_at = -float("inf")
         self.watch_strangers()
-        stats.link = {**self.codec.stats(), "strangers": self.link_socket.strangers}
+        stats.link = self.link_stats()
         return np.array(times), np.array(states)
 
     def _hold_steps(self) -> int:
@@ -239,23 +285,27 @@ class Server:
         """The actuator command answering the sensors ``sent``, resending them while none
         comes; None if the server is stopped meanwhile (``stopped_waiting`` then says so)."""
         tu, datagram = sent
-        deadline = time.monotonic() + give_up_after
+        now = time.monotonic()
+        deadline, resend_at = now + give_up_after, now + resend_after
         while True:
-            stale = self.stats.stale
-            got = self._answer(resend_after, tu)
-            if got is None and self.stats.stale > stale:
-                continue  # an answer to an earlier time: wait on for this one
-            if got is None:
-                if self.stop:
-                    self.stopped_waiting = True
-                    return None
-                if time.monotonic() > deadline:
-                    raise LinkLost(f"no answer from the autopilot for {give_up_after:g} s")
-                self.stats.resends += 1
-                self.link_socket.send(datagram)
+            ignored = self.link.ignored
+            got = self._answer(max(1e-3, resend_at - now), tu)
+            if got is not None:
+                act, self.period, _ = got
+                return act
+            now = time.monotonic()
+            if self.link.ignored > ignored and now < resend_at and not self.stop:
+                # An answer to an earlier time, of another session or refused by signing:
+                # wait on for this one, resending when it is due.
                 continue
-            act, self.period, _ = got
-            return act
+            if self.stop:
+                self.stopped_waiting = True
+                return None
+            if now > deadline:
+                raise LinkLost(f"no answer from the autopilot for {give_up_after:g} s")
+            self.stats.resends += 1
+            self.link_socket.send(self.link.fresh(datagram))
+            resend_at = now + resend_after
 
     def realtime(self, duration: float, speedup: float = 1.0, give_up_after: float = 30.0,
                  record_every: int = 10, wait_armed: bool = True):
@@ -286,15 +336,16 @@ class Server:
                     data = self.sock.recv(65536)
                 except (BlockingIOError, OSError):
                     break
-                for msg in self.codec.decode(data):
-                    if msg.get_msgId() == mav.MSG_ID_HIL_ACTUATOR_CONTROLS:
-                        act = mav.decode_actuators(msg, self.profile)[1]
+                latest = self.link.latest(data)
+                if latest is not None:
+                    act = latest
             plant.step(act)
             stats.steps += 1
             if self.truth is not None:
                 self.truth.publish(plant.t, plant)
         stats.wall_s = time.perf_counter() - t0
         stats.late_p99_ms = float(np.percentile(late, 99) * 1e3) if late else 0.0
+        self._told_at = -float("inf")
         self.watch_strangers()
-        stats.link = {**self.codec.stats(), "strangers": self.link_socket.strangers}
+        stats.link = self.link_stats()
         return np.array(times), np.array(states)

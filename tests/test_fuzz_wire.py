@@ -64,7 +64,8 @@ def sensor_messages(draw, t=None):
     """One message a sensor datagram may hold (or that may get into one): the SITL's, with
     random float32 values (NaN, infinities), frames, times; or another message."""
     t = draw(times) if t is None else t
-    kind = draw(st.sampled_from(["odo", "odo", "aoa", "air", "act", "hb", "text", "param"]))
+    kind = draw(st.sampled_from(["odo", "odo", "aoa", "air", "act", "hb", "text", "param",
+                                 "session"]))
     if kind == "odo":
         frame = draw(st.sampled_from([mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_LOCAL_NED, 0, 20]))
         child = draw(st.sampled_from([mav.MAV_FRAME_BODY_FRD, mav.MAV_FRAME_BODY_FRD, 1, 8]))
@@ -79,11 +80,25 @@ def sensor_messages(draw, t=None):
         return D.MAVLink_hil_actuator_controls_message(
             t, draw(st.lists(f32, min_size=16, max_size=16)), draw(st.integers(0, 255)),
             draw(st.integers(0, 2**64 - 1)))
+    if kind == "session":
+        return session_message(draw)
     if kind == "hb":
         return mav.heartbeat(draw(st.integers(0, 2**32 - 1)), draw(st.booleans()))
     if kind == "text":
         return mav.statustext(mav.MAV_SEVERITY_INFO, draw(st.text(max_size=50)))[0]
     return D.MAVLink_param_set_message(1, 1, draw(st.binary(max_size=16)), draw(f32), 9)
+
+
+def session_message(draw):
+    """A NAMED_VALUE_INT that may be the SITL's session: its names and others near them,
+    values in and out of 1 .. SESSION_MAX."""
+    name = draw(st.one_of(st.sampled_from([b"HIL_SESS", b"HIL_RESET", b"HIL_SESS\x00x",
+                                           b"HIL_SES", b"HIL_RESETS", b"hil_sess"]),
+                          st.binary(max_size=10)))
+    value = draw(st.one_of(st.sampled_from([0, 1, -1, W.SESSION_MAX, W.SESSION_MAX + 1,
+                                            2**31 - 1, -2**31]),
+                           st.integers(-2**31, 2**31 - 1)))
+    return D.MAVLink_named_value_int_message(draw(st.integers(0, 2**32 - 1)), name, value)
 
 
 @st.composite
@@ -105,6 +120,8 @@ def sensor_sets(draw):
         msgs = draw(st.permutations(msgs))
     elif edit == "extra":
         msgs.insert(draw(st.integers(0, len(msgs))), draw(sensor_messages(t=t)))
+    if draw(st.booleans()):  # the session, as the SITL sends it, or near it
+        msgs.insert(draw(st.integers(0, len(msgs))), session_message(draw))
     return msgs
 
 
@@ -272,11 +289,16 @@ def test_lost_counts_the_packets_missing_by_sequence(kept, sysid, compid, seq0):
 # The compiled HIL decoders against pymavlink's path.
 
 
-def general_answers(codec, data, tu):
-    """What ``SensorLink.answers`` gives through pymavlink (its documented general path)."""
+def general_answers(codec, data, tu, session=0, other=None):
+    """What ``SensorLink.answers`` gives through pymavlink (its documented general path) for
+    the ``session``; ``other`` (a one-item list) counts the answers of other sessions."""
     out, stale = (None, 0.0, False), 0
     for msg in codec.decode(data):
         if msg.get_msgId() != mav.MSG_ID_HIL_ACTUATOR_CONTROLS:
+            continue
+        if msg.controls[W.SESSION_CHANNEL] != session:
+            if other is not None:
+                other[0] += 1
             continue
         msg_tu, a = mav.decode_actuators(msg, PROFILE)
         if msg_tu == tu:
@@ -353,25 +375,31 @@ def test_sensor_decoder_on_edited_datagrams_is_pymavlinks(datagrams):
     fast, slow = mav.Codec(), mav.Codec()
     link = W.ActuatorLink(fast, PROFILE)
     for data in datagrams:
-        same_measurement(link.measurement(data), mav.decode_sensors(slow.decode(data)))
+        msgs = slow.decode(data)
+        same_measurement(link.measurement(data), mav.decode_sensors(msgs))
+        assert (link.session, link.reset) == W.session_of(msgs)
         assert fast.stats() == slow.stats()
 
 
-def actuator_controls(tu):
+def actuator_controls(tu, session=0):
     """HIL_ACTUATOR_CONTROLS answering ``tu`` or another time, random channels (NaN, inf,
-    beyond +-1), mode and flags; the period channel integral (fractions: see the xfail)."""
+    beyond +-1), mode and flags; the period channel integral (fractions: see the xfail); the
+    session channel ``session`` or another value."""
     period = st.one_of(st.integers(-10, 2**24 + 10).map(float),
                        st.sampled_from([math.nan, math.inf, -math.inf, 2.0**30]))
+    echo = st.one_of(st.just(float(session)), st.just(float(session)), f32,
+                     st.integers(0, W.SESSION_MAX).map(float))
     return st.builds(
-        lambda t, c, p, mode, flags: D.MAVLink_hil_actuator_controls_message(
-            t, c[:mav.NEXT_CHANNEL] + [p], mode, flags),
-        st.one_of(st.just(tu), times), st.lists(f32, min_size=16, max_size=16), period,
+        lambda t, c, e, p, mode, flags: D.MAVLink_hil_actuator_controls_message(
+            t, c[:W.SESSION_CHANNEL] + [e, p], mode, flags),
+        st.one_of(st.just(tu), times), st.lists(f32, min_size=16, max_size=16), echo, period,
         st.integers(0, 255), st.integers(0, 2**64 - 1))
 
 
 @st.composite
-def actuator_datagram(draw, tu):
-    msgs = draw(st.lists(st.one_of(actuator_controls(tu), sensor_messages()), max_size=5))
+def actuator_datagram(draw, tu, session=0):
+    msgs = draw(st.lists(st.one_of(actuator_controls(tu, session), sensor_messages()),
+                         max_size=5))
     sysid, compid = draw(ids), draw(ids)
     parts = [frame(m, sysid, compid, k, draw(st.sampled_from(["v2"] * 6 + ["v1", "signed"])))
              for k, m in enumerate(msgs)]
@@ -389,13 +417,17 @@ def test_actuator_decoder_on_any_bytes_is_pymavlinks(data, tu):
 @settings(max_examples=200, deadline=None, database=None)
 @given(st.data())
 def test_actuator_decoder_on_edited_datagrams_is_pymavlinks(data):
+    """Answers of the link's session (none, or one drawn) and of others: the compiled decoder
+    takes and counts what pymavlink's path does."""
     tu = data.draw(times)
+    session = data.draw(st.one_of(st.just(0), st.integers(1, W.SESSION_MAX)))
     fast, slow = mav.Codec(), mav.Codec()
-    link = W.SensorLink(fast, PROFILE)
+    link, other = W.SensorLink(fast, PROFILE, session=session), [0]
     for _ in range(data.draw(st.integers(1, 3))):
-        d = data.draw(actuator_datagram(tu))
-        same_answers(link.answers(d, tu), general_answers(slow, d, tu))
+        d = data.draw(actuator_datagram(tu, session))
+        same_answers(link.answers(d, tu), general_answers(slow, d, tu, session, other))
         assert fast.stats() == slow.stats()
+        assert link.other_session == other[0]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -151,3 +151,153 @@ def test_actuator_answers_refuse_and_match_like_pymavlink():
     b[20] ^= 0xFF
     assert end.answers(bytes(b), 2)[0] is None
     assert end.codec.bad == 1
+
+
+# -- sessions and signing ---------------------------------------------------------------------
+
+KEY = bytes(range(1, 33))
+OTHER_KEY = bytes(range(2, 34))
+
+
+def _session_reference(v, tu, seq, session, name):
+    msgs = mav.encode_sensors(tu, *_fields(v), HOME)
+    msgs.append(mav.dialect.MAVLink_named_value_int_message((tu // 1000) & 0xFFFFFFFF,
+                                                            name.encode(), session))
+    codec = mav.Codec(1, mav.dialect.MAV_COMP_ID_USER1)
+    codec.advance_seq(seq)
+    return codec.encode_datagram(msgs)
+
+
+def _fields(v):
+    m = Measurement.of(v)
+    return m.p_n, m.q, m.v_b, m.w_b, m.airspeed, m.alpha, m.beta
+
+
+def test_a_session_is_a_fifth_frame_announced_until_answered_and_echoed_in_channel_14():
+    """The SITL's session travels in NAMED_VALUE_INT (pymavlink's bytes), HIL_RESET until an
+    answer of the session comes, then HIL_SESS; the answer echoes it in channel 14; answers
+    of another session or of none are not taken, and counted."""
+    session = W.new_session()
+    assert 1 <= session <= W.SESSION_MAX
+    codec = mav.Codec(1, mav.dialect.MAV_COMP_ID_USER1)
+    sitl = W.SensorLink(codec, PROFILE, HOME, session=session)
+    ap = W.ActuatorLink(mav.Codec(), PROFILE)
+    v = _sample(RNG, 0)
+    first = sitl.datagram(v, 1_500_000)
+    assert first == _session_reference(v, 1_500_000, 0, session, W.RESET_NAME)
+    assert codec.next_seq == 5
+    assert ap.measurement(first) is not None and (ap.session, ap.reset) == (session, True)
+    theirs = ap.answer(1_500_000, np.ones(7), True, True, 10000, session=7)
+    act, _, _, stale = sitl.answers(theirs, 1_500_000)
+    assert act is None and stale == 0 and sitl.other_session == 1 and sitl.reset == 1
+    plain = ap.answer(1_500_000, np.ones(7), True, True, 10000)  # no session: channel 14 at 0
+    assert sitl.answers(plain, 1_500_000)[0] is None and sitl.other_session == 2
+    ours = ap.answer(1_500_000, np.ones(7), True, True, 10000, session=session)
+    (msg,) = mav.Codec().decode(ours)
+    assert msg.controls[W.SESSION_CHANNEL] == session
+    ref = mav.encode_actuators(1_500_000, np.ones(7), PROFILE, period_us=10000)
+    ref.controls[W.SESSION_CHANNEL] = float(session)
+    codec_ref = mav.Codec(1, 1)
+    codec_ref.advance_seq(2)
+    assert ours == codec_ref.encode(ref)
+    assert sitl.answers(ours, 1_500_000)[0] is not None and sitl.reset == 0
+    second = sitl.datagram(v, 1_600_000)
+    assert second == _session_reference(v, 1_600_000, 5, session, W.SESSION_NAME)
+    assert ap.measurement(second) is not None and (ap.session, ap.reset) == (session, False)
+    # The general path reads it too (a byte of garbage in front sends the datagram there).
+    slow = W.ActuatorLink(mav.Codec(), PROFILE)
+    assert slow.measurement(b"\x00" + second) is not None and slow.session == session
+    # No session: the four plain frames, pymavlink's bytes as before.
+    assert W.SensorLink(mav.Codec(1, 25), PROFILE, HOME).datagram(v, 5) == \
+        _reference_datagram(v, 5, 0)
+    with pytest.raises(ValueError):
+        W.SensorLink(mav.Codec(), PROFILE, session=W.SESSION_MAX + 1)
+
+
+def _signed_pair(key=KEY, ap_key=KEY):
+    sitl = W.SensorLink(mav.Codec(1, mav.dialect.MAV_COMP_ID_USER1, key=key), PROFILE, HOME,
+                        session=4242)
+    ap = W.ActuatorLink(mav.Codec(1, 1, key=ap_key), PROFILE)
+    return sitl, ap
+
+
+def test_signed_frames_are_mavlink_2_signing_and_checked_by_the_codecs_verifier():
+    """With a key every frame is signed (pymavlink's own check agrees), the fast path takes
+    signed datagrams and gives what the general path gives, and a resent datagram is signed
+    anew."""
+    sitl, ap = _signed_pair()
+    v = _sample(RNG, 0)
+    data = sitl.datagram(v, 10_000)
+    theirs = mav.dialect.MAVLink(None)
+    theirs.signing.secret_key = KEY
+    at, frames = 0, 0
+    while at < len(data):  # pymavlink checks each frame's signature
+        n = 12 + data[at + 1] + 13
+        assert data[at + 2] == mav.IFLAG_SIGNED
+        assert theirs.decode(bytearray(data[at:at + n])).get_signed()
+        at, frames = at + n, frames + 1
+    assert frames == 5
+    got = ap.measurement(data)
+    slow_codec = mav.Codec(1, 1, key=KEY)
+    want = mav.decode_sensors(slow_codec.decode(data))
+    assert np.array_equal(got.values, want.values) and ap.session == 4242
+    assert ap.codec.signed == 5 == slow_codec.signed
+    assert ap.measurement(data) is None and ap.codec.replayed == 5  # the same frames again
+    again = sitl.fresh(data)
+    assert again != data and ap.measurement(again) is not None
+    reply = ap.answer(10_000, np.ones(7), True, True, 10000, session=4242)
+    assert reply[2] == mav.IFLAG_SIGNED and sitl.answers(reply, 10_000)[0] is not None
+    assert sitl.answers(reply, 10_000)[0] is None and sitl.codec.replayed == 1
+    assert sitl.ignored == 1
+    assert sitl.answers(ap.fresh(reply), 10_000)[0] is not None
+    # The general path signs too (a time beyond the kernels' int64), and checks the same.
+    big = sitl.datagram(v, 2**63)
+    assert ap.measurement(big) is not None and ap.codec.signed == 15
+
+
+def test_a_signed_link_refuses_unsigned_forged_and_replayed_frames_counting_each():
+    sitl, ap = _signed_pair()
+    v = _sample(RNG, 0)
+    good = sitl.datagram(v, 20_000)
+    unsigned = W.SensorLink(mav.Codec(1, 25), PROFILE, HOME, session=4242).datagram(v, 30_000)
+    assert ap.measurement(unsigned) is None and ap.codec.unsigned == 5
+    wrong, _ = _signed_pair(key=OTHER_KEY)
+    assert ap.measurement(wrong.datagram(v, 40_000)) is None and ap.codec.bad_signature == 5
+    assert ap.measurement(good) is not None
+    assert ap.measurement(good) is None and ap.codec.replayed == 5
+    # One frame edited in a genuine datagram (its CRC made good again): the whole datagram is
+    # dropped, the edited frame counted, the others taken by no path.
+    data = bytearray(sitl.datagram(v, 50_000))
+    plen = data[1]
+    data[10 + 12] ^= 0x01  # a byte of ODOMETRY's x
+    crc = W.crc_accumulate(np.frombuffer(bytes(data), np.uint8), 1, 10 + plen, 0xFFFF)
+    crc = W._crc_byte(crc, W.ODO_CRC)
+    data[10 + plen:12 + plen] = crc.to_bytes(2, "little")
+    assert ap.measurement(bytes(data)) is None and ap.codec.bad_signature == 6
+    assert ap.refused() == {"unsigned": 5, "bad_signature": 6, "replayed": 5, "stale": 0,
+                            "too_many_streams": 0}
+    # The other way: the SITL refuses answers unsigned, with another key, replayed.
+    tu = 60_000
+    assert sitl.answers(W.ActuatorLink(mav.Codec(1, 1), PROFILE).answer(
+        tu, np.ones(7), True, True, 10000, session=4242), tu)[0] is None
+    assert sitl.answers(W.ActuatorLink(mav.Codec(1, 1, key=OTHER_KEY), PROFILE).answer(
+        tu, np.ones(7), True, True, 10000, session=4242), tu)[0] is None
+    reply = ap.answer(tu, np.ones(7), True, True, 10000, session=4242)
+    assert sitl.answers(reply, tu)[0] is not None and sitl.answers(reply, tu)[0] is None
+    assert sitl.refused() == {"unsigned": 1, "bad_signature": 1, "replayed": 1, "stale": 0,
+                              "too_many_streams": 0}
+    assert W.SensorLink(mav.Codec(), PROFILE).refused() == {}  # no key: nothing refused
+
+
+def test_an_answer_of_another_session_before_the_one_taken_is_counted_on_both_paths():
+    """Found by the fuzzing of tests/test_fuzz_wire.py: a datagram with an answer of another
+    session ahead of the one that is taken counts it, on the compiled path as on pymavlink's."""
+    theirs = W.ActuatorLink(mav.Codec(1, 1), PROFILE).answer(7, np.ones(7), True, True, 0,
+                                                             session=99)
+    ours = W.ActuatorLink(mav.Codec(1, 1), PROFILE).answer(7, np.zeros(7), True, True, 0,
+                                                           session=5)
+    for data in (theirs + ours, b"\x00" + theirs + ours):  # the second: the general path
+        link = W.SensorLink(mav.Codec(), PROFILE, session=5)
+        act, _, _, stale = link.answers(data, 7)
+        assert act is not None and not act.any() and stale == 0
+        assert link.other_session == 1

@@ -1,5 +1,6 @@
-"""An autopilot killed mid-flight (SIGKILL) and started again while the SITL flies on resumes
-armed in its mode at the mission item it was flying, says so, and tracks again."""
+"""An autopilot killed mid-flight (SIGKILL) and started again while the SITL flies on joins
+the SITL's HIL session, resumes armed in its mode at the mission item it was flying, says so,
+and tracks again."""
 
 from __future__ import annotations
 
@@ -79,6 +80,9 @@ def test_an_autopilot_killed_mid_flight_resumes_on_restart(tmp_path):
     assert stored["armed"] and stored["mission_current"] >= 1
     assert f"armed in AUTO, mission item {stored['mission_current']}" in resumed[0][1]
     stats = json.loads(out)
+    # The restarted autopilot joined the session of the SITL that flew on, and no other.
+    assert stats["session"] == json.loads(sitl_out)["link"]["session"] != "none"
+    assert stats["sessions"] == 1 and stats["other_session"] == 0
     assert stats["armed"] and stats["mode"] == "AUTO"
     assert stats["mission_current"] == stored["mission_current"]
     print(f"resumed {resumed[0][0] - started:.2f} s after the restart; final tracking error "

@@ -114,6 +114,53 @@ def test_key_store_is_owner_only_and_falls_back_saying_which(tmp_path):
     assert key == KEY and "mode 0644" in note and stat.S_IMODE(path.stat().st_mode) == 0o600
 
 
+def _stamp_of(frame: bytes) -> int:
+    return int.from_bytes(frame[-12:-6], "little")
+
+
+def test_the_signing_timestamp_is_kept_every_minute_and_at_the_end(tmp_path):
+    """The specification: the timestamp is saved periodically and on shutdown, so that after a
+    restart it never goes back, even where the clock has (here the link's timestamp is set
+    1000 s ahead of the clock, as after a clock stepped back)."""
+    from autopilot.link.gcs import SIGNING_KEEP_S
+
+    path = tmp_path / "signing.json"
+    store.save_key(path, KEY, 0)
+    now = [100.0]
+    v = Vehicle(V.PAPER_DT, table.load_set("do-bsmc2"))
+    gcs = GcsLink(v, gcs_port=9, clock=lambda: now[0], signing_key=KEY, key_path=path)
+    try:
+        ahead = signing.clock_timestamp() + 1000 * signing.TICKS_PER_S
+        gcs.codec._verifier.timestamp = ahead
+        now[0] += SIGNING_KEEP_S / 2
+        gcs.poll()
+        assert gcs._stamps._writer is None and store.load_key(path)[1] == 0  # not yet
+        now[0] += SIGNING_KEEP_S / 2
+        gcs.poll()
+        assert gcs._stamps._writer.flush()  # written by the writer's thread
+        key, stamp, _ = store.load_key(path)
+        assert key == KEY and stamp >= ahead  # what it had sent (its HEARTBEAT) included
+        for _ in range(5):
+            last = _stamp_of(gcs.codec.encode(heartbeat()))
+        assert last > ahead and store.load_key(path)[1] < last
+    finally:
+        gcs.close()  # the end: the last timestamp kept
+    key, stamp, note = store.load_key(path)
+    assert key == KEY and stamp >= last and note == ""
+    again = GcsLink(v, gcs_port=9, signing_key=key, signing_timestamp=stamp, key_path=path)
+    try:
+        assert _stamp_of(again.codec.encode(heartbeat())) > last
+    finally:
+        again.close()
+    # Without a key nothing is written.
+    off = tmp_path / "off.json"
+    quiet = GcsLink(v, gcs_port=9, clock=lambda: now[0], key_path=off)
+    now[0] += 2 * SIGNING_KEEP_S
+    quiet.poll()
+    quiet.close()
+    assert not off.exists()
+
+
 # -- the policy, in process ----------------------------------------------------------------
 
 def test_only_trusted_traffic_keeps_a_station_heard_for_the_failsafe():

@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import os
+import stat
 import time
 
 KEY_LEN = 32
@@ -60,6 +62,42 @@ def check_key(key) -> bytes | None:
     return None if not any(key) else key
 
 
+OWNER_ONLY = 0o600
+
+
+def load_key_file(path) -> tuple[bytes, str]:
+    """``(key, note)``: the 32-byte key of a key file, written as 64 hexadecimal digits
+    (``openssl rand -hex 32``) or as the 32 bytes themselves (``head -c 32 /dev/urandom``).
+    A file others may read or write is made the owner's only (mode 0600), as the vehicle's
+    key store is, and ``note`` says so (else it is empty). ValueError naming the problem: no
+    such file, not a key, all zeros (no key), or open to others and not made 0600."""
+    try:
+        with open(path, "rb") as f:
+            raw = f.read(4097)
+            mode = stat.S_IMODE(os.fstat(f.fileno()).st_mode)
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read ({exc.strerror})") from None
+    key = raw if len(raw) == KEY_LEN else None
+    if key is None:
+        try:
+            key = bytes.fromhex(raw.decode("ascii").strip())
+        except (UnicodeDecodeError, ValueError):
+            key = b""
+    if len(key) != KEY_LEN:
+        raise ValueError(f"{path}: not a key (64 hexadecimal digits, or 32 bytes)")
+    if not any(key):
+        raise ValueError(f"{path}: all zeros, which is no key")
+    note = ""
+    if mode & ~OWNER_ONLY:
+        try:
+            os.chmod(path, OWNER_ONLY)
+        except OSError as exc:
+            raise ValueError(f"{path}: mode {mode:04o} lets others read or write the key, and "
+                             f"it cannot be made 0600 ({exc.strerror})") from None
+        note = f"{path} was mode {mode:04o}; now 0600"
+    return key, note
+
+
 def clock_timestamp(unix_s: float | None = None) -> int:
     """The signing timestamp of a Unix time (now by default): 10 us units since 2015."""
     now = time.time() if unix_s is None else unix_s
@@ -94,6 +132,13 @@ class Verifier:
         """The timestamp for the next frame sent: at least one above the last one used."""
         self.timestamp = max(self.timestamp + 1, clock_timestamp(self.clock()))
         return self.timestamp
+
+    def reserve(self, count: int) -> int:
+        """The first of ``count`` consecutive timestamps for frames sent together (one
+        datagram), as ``count`` calls of :meth:`next_timestamp` would give them at once."""
+        first = max(self.timestamp + 1, clock_timestamp(self.clock()))
+        self.timestamp = min(TIMESTAMP_MAX, first + count - 1)
+        return first
 
     def check(self, frame: bytes, src_system: int, src_component: int) -> str | None:
         """None when the signed ``frame`` (its CRC already checked) is genuine and new, and

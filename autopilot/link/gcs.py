@@ -43,7 +43,9 @@ scripts expect of a vehicle (docs/ground-stations.md).
   trusted traffic (signed, or anything while signing is not required) keeps a station heard
   for the ground-station failsafe and names where replies to a system go; the streams still
   go to every station in the table (telemetry is not secret, as ArduPilot's downlink), and a
-  signed station outranks an unsigned one for a place in it.
+  signed station outranks an unsigned one for a place in it. The signing timestamp is kept in
+  ``key_path`` every :data:`SIGNING_KEEP_S` of wall time, off the control task, and when the
+  link closes (:class:`autopilot.link.store.TimestampKeeper`).
 
 This module holds the socket, the stations and the loop; the protocols are mixins of
 :class:`GcsLink`, one module each.
@@ -74,6 +76,7 @@ GCS_PORT = 14550
 GCS_LISTEN_PORT = 14555  # where the link also listens: tools can speak to it with udpout
 HOUSEKEEPING_S = 0.01  # s (wall) between checks of streams and timeouts when nothing arrives
 REFUSAL_TEXT_PERIOD = 1.0  # s (wall): at most one STATUSTEXT a station about refused frames
+SIGNING_KEEP_S = 60.0  # s (wall) between saves of the signing timestamp
 READ_BUDGET = 16
 """Datagrams a poll reads at most (about 0.2 ms of decoding); the rest wait for the next."""
 SEND_BUDGET = 8
@@ -121,6 +124,7 @@ class GcsLink(ParamProtocol, CommandProtocol, FtpProtocol, VehicleMessages):
         self.codec = mav.Codec(src_system=self.sysid, src_component=1, key=signing_key,
                                timestamp=signing_timestamp)
         self.key_path = key_path
+        self._stamps = store.TimestampKeeper(key_path, SIGNING_KEEP_S, clock())
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", bind_port))
         self.sock.setblocking(False)
@@ -151,6 +155,7 @@ class GcsLink(ParamProtocol, CommandProtocol, FtpProtocol, VehicleMessages):
 
     def close(self) -> None:
         self.sock.close()
+        self._stamps.close(self.codec.key, self.codec.signing_timestamp)  # the last one kept
 
     # -- stations ----------------------------------------------------------------------------
     @property
@@ -235,6 +240,8 @@ class GcsLink(ParamProtocol, CommandProtocol, FtpProtocol, VehicleMessages):
             return  # nothing arrived and nothing is due: the control loop's common case
         self._wake = now + HOUSEKEEPING_S
         self._expire(now)
+        if self._stamps.due(now):
+            self._keep_timestamp(now)
         self._send(self._changes())  # a new mode, state or home: told at once
         if self.missions is not None:
             self._route(self.missions.poll(now))
@@ -395,6 +402,7 @@ class GcsLink(ParamProtocol, CommandProtocol, FtpProtocol, VehicleMessages):
                                                self.codec.signing_timestamp,
                                                signing.clock_timestamp()))
         if self.key_path is not None:
+            self._stamps.flush()  # a queued timestamp of the old key lands first
             try:
                 store.save_key(self.key_path, key, stamp)
             except (OSError, ValueError) as exc:  # not kept: not used (ArduPilot's rule)
@@ -405,6 +413,12 @@ class GcsLink(ParamProtocol, CommandProtocol, FtpProtocol, VehicleMessages):
         self.statustext(d.MAV_SEVERITY_NOTICE,
                         "Signing: key set, the link is signed" if key is not None
                         else "Signing: off")
+
+    def _keep_timestamp(self, now: float) -> None:
+        """The signing timestamp queued for ``key_path``, written off the poll; what could not
+        be written since the last time said."""
+        for path, why in self._stamps.keep(self.codec.key, self.codec.signing_timestamp, now):
+            self.statustext(d.MAV_SEVERITY_ERROR, f"Signing timestamp not saved ({path}): {why}")
 
     def _link_errors(self) -> tuple[int, int]:
         """SYS_STATUS's ``errors_comm`` and ``errors_count1``: the frames the codec dropped

@@ -28,7 +28,17 @@ reaches the loop; strangers' datagrams are counted (``hil_strangers`` in the tim
 the loop's summary) and reported by STATUSTEXT at most every STRANGERS_SAY_S s. Sensor
 datagrams with values no airship has or a leap in time are refused, counted by reason
 (``refused``, ``hil_refused``), reported the same way and not answered
-(:mod:`autopilot.link.sanity`); only time going back to the start is a new simulation.
+(:mod:`autopilot.link.sanity`).
+
+Sessions: every datagram of the SITL names its session; the loop takes the first one it hears
+(its start, or a restart in flight, which so joins the SITL's flight) and from then on only
+that one, echoed in each answer. A datagram of another session is counted (``other_session``,
+``hil_other_session``), reported by STATUSTEXT at most every STRANGERS_SAY_S s and dropped;
+only the SITL's explicit reset (a new session announced as such) is a new simulation, and for
+a peer that sends no session, as before, time going back to the start. With ``hil_key`` every
+frame is signed and only frames signed with it, not replayed, are taken: the refused are
+counted by reason (the codec's ``unsigned``, ``bad_signature``, ``replayed``, ``stale``;
+``hil_signing_refused``) and reported the same way (docs/sitl-interface.md).
 """
 
 from __future__ import annotations
@@ -101,7 +111,7 @@ class Autopilot:
 
     def __init__(self, vehicle: Vehicle, gcs, hil_port: int, sitl_port: int,
                  telemetry=None, realtime: bool = False, speedup: float = 1.0,
-                 flight_store=None, resume: dict | None = None):
+                 flight_store=None, resume: dict | None = None, hil_key: bytes | None = None):
         self.vehicle = vehicle
         self.gcs = gcs
         if gcs is not None:
@@ -109,8 +119,11 @@ class Autopilot:
         self.telemetry = telemetry
         self.realtime = realtime
         self.speedup = speedup
-        self.codec = mav.Codec(src_system=1, src_component=1)
+        self.codec = mav.Codec(src_system=1, src_component=1, key=hil_key)
         self.wire = hil_wire.ActuatorLink(self.codec, vehicle.profile)
+        self.gate = sanity.SessionGate()
+        self._other_said, self._other_wall = 0, -float("inf")
+        self._signing_refused, self._signing_said, self._signing_wall = 0, 0, -float("inf")
         # Connected to the SITL's port: no one else's datagram reaches the exchange.
         self.link_socket = udp.PeerSocket(hil_port, sitl_port)
         self.sock = self.link_socket.sock
@@ -198,6 +211,21 @@ class Autopilot:
         news = self.link_socket.news(now_wall, STRANGERS_SAY_S)
         if news is not None:
             self._say((Say(Severity.WARNING, f"HIL: {news}"),))
+        g = self.gate
+        if g.other > self._other_said and now_wall - self._other_wall >= STRANGERS_SAY_S:
+            self._say((Say(Severity.WARNING,
+                           f"HIL: {g.other - self._other_said} datagrams of another session "
+                           f"dropped (last {sanity.session_name(g.last_other)}, ours "
+                           f"{sanity.session_name(g.session)}), {g.other} in all"),))
+            self._other_said, self._other_wall = g.other, now_wall
+        refused = self.wire.refused()
+        self._signing_refused = n = sum(refused.values())
+        if n > self._signing_said and now_wall - self._signing_wall >= STRANGERS_SAY_S:
+            why = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in refused.items() if v)
+            self._say((Say(Severity.WARNING,
+                           f"HIL: {n - self._signing_said} frames refused by signing "
+                           f"({why} in all)"),))
+            self._signing_said, self._signing_wall = n, now_wall
 
     # -- one scheduler step ------------------------------------------------------------------
     def _control(self, m: Measurement) -> np.ndarray:
@@ -247,12 +275,14 @@ class Autopilot:
         return {"ticks": s.ticks, "holds": s.holds, "overruns": s.overruns, "cycle_us": last,
                 "jitter_us": s.jitter_us[-1] if s.jitter_us else 0.0,
                 "hil_strangers": self.link_socket.strangers,
-                "hil_refused": sum(s.refused.values())}
+                "hil_refused": sum(s.refused.values()),
+                "hil_other_session": self.gate.other,
+                "hil_signing_refused": self._signing_refused}
 
     def _reply(self, tu: int, cmd) -> None:
         period_us = int(round(1e6 / self.vehicle.params["SCHED_CTRL_HZ"]))
         self.last_reply = self.wire.answer(tu, cmd, not self.realtime, self.vehicle.armed,
-                                           period_us)
+                                           period_us, self.gate.session or 0)
         self.last_tu, self.last_armed = tu, self.vehicle.armed
         self.link_socket.send(self.last_reply)
 
@@ -265,12 +295,22 @@ class Autopilot:
                 return
             except OSError:
                 return
-            m = self.wire.measurement(data)
+            w = self.wire
+            m = w.measurement(data)
             if m is None:
                 continue
-            fault = sanity.sensor_fault(m.values, self._last_t)
+            verdict = sanity.IN_SESSION if w.session == self.gate.session else \
+                self.gate.check(w.session, w.reset)
+            if verdict == sanity.OTHER_SESSION:
+                continue  # counted by the gate, said by _watch_strangers
+            last_t = self._last_t if verdict == sanity.IN_SESSION else -1.0
+            fault = sanity.sensor_fault(m.values, last_t)
+            if fault == sanity.OK and m.t < last_t and self.gate.session:
+                fault = sanity.BACK  # in a session only the SITL's reset starts again
             if fault != sanity.OK and not self._refused(fault, m, now_wall):
                 continue
+            if verdict == sanity.NEW_SESSION:
+                self._join(w.session, m)
             self._time_run.clear()
             self._last_t = m.t
             if self._resume is not None:
@@ -282,7 +322,7 @@ class Autopilot:
                 continue
             if tu == self.last_tu and self.vehicle.armed == self.last_armed:
                 self.stats.repeats += 1
-                self.link_socket.send(self.last_reply)
+                self.link_socket.send(self.wire.fresh(self.last_reply))
                 continue
             if self.last_tu is not None and tu < self.last_tu:
                 self._time_went_back(m)
@@ -293,6 +333,9 @@ class Autopilot:
                 self.gcs.poll(m.t)
                 if now_wall >= self._gcs_check:
                     self._watch_gcs(now_wall)
+            if now_wall - self._strangers_watched >= WATCH_S:  # also while the flight runs
+                self._strangers_watched = now_wall
+                self._watch_strangers(now_wall)
 
     def _publish_status(self) -> None:
         """Telemetry's status topic when the status changed outside a control tick, and again
@@ -310,6 +353,14 @@ class Autopilot:
         elif now - self._status_wall >= STATUS_REPEAT_S:
             self._status_wall = now
             self.telemetry.publish_status(t, status)
+
+    def _join(self, session: int, m: Measurement) -> None:
+        """Fly in the SITL's ``session`` from now on: the first one heard, or a new one it
+        announced (an explicit reset), which is a new simulation."""
+        if self.gate.join(session):
+            self._say((Say(Severity.NOTICE,
+                           f"HIL: the SITL started session {sanity.session_name(session)}"),))
+            self._time_went_back(m)
 
     def _time_went_back(self, m: Measurement) -> None:
         """A new simulation (a restarted SITL): a new flight, which starts disarmed."""
@@ -397,7 +448,10 @@ class Autopilot:
         err = (float(np.linalg.norm(v.measurement.p_n - v.log.p_r))
                if v.measurement is not None and v.log is not None else None)
         return {**self.stats.summary(), **self.codec.stats(),
-                "strangers": self.link_socket.strangers, "tracking_error_m": err,
+                "strangers": self.link_socket.strangers,
+                "session": sanity.session_name(self.gate.session),
+                "sessions": self.gate.joined, "other_session": self.gate.other,
+                "hil_signed": self.codec.key is not None, "tracking_error_m": err,
                 "armed": v.armed, "mode": MODES[v.mode], "mission_current": v.mission_current}
 
     def _realtime_tick(self, now: float, scheduled: float, period: float) -> None:

@@ -10,11 +10,19 @@ MAX_LEAP_S, or go back to at most RESET_T_S (a restarted SITL: a new simulation)
 step in time is refused, unless RUN_ACCEPT datagrams in a row are refused for time alone, each
 within MAX_LEAP_S of the one before: the peer's clock has moved for good, and that is taken,
 and said.
+
+Sessions (:class:`SessionGate`, docs/sitl-interface.md "Sessions"): the SITL owns the
+simulation and names it with a session id its every datagram carries. The autopilot takes the
+session of the first datagram it hears (at its start, or after a restart in flight), then only
+datagrams of that session; a datagram of another session (a stale SITL, a replay of another
+flight) is counted and dropped, never acted on. Only the SITL's explicit reset, a new session
+announced as new (HIL_RESET) that this process has not flown before, starts a new simulation.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 
 from numba import njit
 
@@ -94,3 +102,45 @@ class TimeRun:
 
     def clear(self) -> None:
         self.n = 0
+
+
+IN_SESSION, OTHER_SESSION, NEW_SESSION = range(3)
+PAST_SESSIONS = 64  # sessions left that a reset may not bring back (a replay of their start)
+
+
+class SessionGate:
+    """The HIL session the autopilot flies in: None until the first datagram, then the
+    SITL's id (0: a peer that sends none, the plain HIL messages); ``other`` counts the
+    datagrams of other sessions, ``last_other`` is the last of their ids."""
+
+    def __init__(self):
+        self.session: int | None = None
+        self.past: deque = deque(maxlen=PAST_SESSIONS)
+        self.joined = 0
+        self.other = 0
+        self.last_other = 0
+
+    def check(self, session: int, reset: bool) -> int:
+        """IN_SESSION for a datagram of the session flown; NEW_SESSION for the first one
+        heard, or a reset to a session not flown before; else OTHER_SESSION, counted."""
+        if session == self.session:
+            return IN_SESSION
+        if self.session is None or (reset and session and session not in self.past):
+            return NEW_SESSION
+        self.other += 1
+        self.last_other = session
+        return OTHER_SESSION
+
+    def join(self, session: int) -> bool:
+        """Fly in ``session`` from now on; True when it ends another (a new simulation)."""
+        ends = self.session is not None
+        if ends:
+            self.past.append(self.session)
+        self.session = session
+        self.joined += 1
+        return ends
+
+
+def session_name(session: int | None) -> str:
+    """A session id as the reports write it: six hexadecimal digits, or "none"."""
+    return f"{session:06x}" if session else "none"

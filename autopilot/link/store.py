@@ -346,11 +346,59 @@ def key_from_data(data) -> tuple[bytes | None, int]:
     return raw, stamp
 
 
+def key_data(key: bytes | None, timestamp: int) -> dict:
+    """A signing store's data: ``key`` (None: signing off) and the signing timestamp (what
+    :func:`save_key` writes; for :class:`Writer` to write off the caller)."""
+    return {"key": None if key is None else bytes(key).hex(), "timestamp": int(timestamp)}
+
+
 def save_key(path: str | os.PathLike, key: bytes | None, timestamp: int) -> None:
     """Keep ``key`` (None: signing off) and the signing timestamp at ``path``, atomically and
     for the owner only."""
-    save(path, SIGNING_FORMAT, {"key": None if key is None else bytes(key).hex(),
-                                "timestamp": int(timestamp)})
+    save(path, SIGNING_FORMAT, key_data(key, timestamp))
+
+
+class TimestampKeeper:
+    """The signing timestamp kept in the key store at ``path`` every ``every`` s of the
+    caller's clock and at the end, as the signing specification asks, so that after a restart
+    it never goes back (:func:`load_key`'s timestamp). The periodic saves are written by a
+    :class:`Writer` thread, off the caller (the control task); nothing is written without a
+    key or a path."""
+
+    def __init__(self, path: str | os.PathLike | None, every: float, now: float):
+        self.path, self.every, self._at = path, every, now
+        self._writer: Writer | None = None
+
+    def due(self, now: float) -> bool:
+        return self.path is not None and now - self._at >= self.every
+
+    def keep(self, key: bytes | None, timestamp: int, now: float) -> list[tuple[str, str]]:
+        """Queue ``key`` and ``timestamp`` for the store; the writes that failed since the
+        last call, (path, reason)."""
+        self._at = now
+        if self.path is None or key is None:
+            return []
+        if self._writer is None:
+            self._writer = Writer()
+        errors = self._writer.take_errors()
+        self._writer.save(self.path, SIGNING_FORMAT, key_data(key, timestamp))
+        return errors
+
+    def flush(self) -> None:
+        """Wait until what is queued is written (before the store is written another way)."""
+        if self._writer is not None:
+            self._writer.flush()
+
+    def close(self, key: bytes | None, timestamp: int) -> None:
+        """The end: what is queued written, then ``timestamp`` (with a key), at once."""
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+        if self.path is not None and key is not None:
+            try:
+                save_key(self.path, key, timestamp)
+            except (OSError, ValueError):
+                pass  # closing: the last periodic save stands
 
 
 def load_key(path: str | os.PathLike) -> tuple[bytes | None, int, str]:

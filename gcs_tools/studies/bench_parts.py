@@ -9,7 +9,8 @@
 - ``reference``: one ``sample(t)`` of the analytic helix and of the mission reference of the
   same helix as 36 waypoints per turn;
 - ``hil_protection``: what the HIL link's default protection costs per exchange (the sanity
-  check of a sensor datagram, and the count of strangers' datagrams amortised).
+  check of a sensor datagram, the count of strangers' datagrams amortised, the session), and
+  what signing the link adds (``--hil-key-file``).
 
 Medians of repeated runs; timings are noisy on a shared machine, so compare figures of one run.
 """
@@ -126,12 +127,64 @@ def reference_bench(n: int = 20000) -> dict:
             "mission_items": len(items), "mission_segments": len(ref.segments())}
 
 
+def exchange_bench(n: int = 2000, repeats: int = 7) -> dict:
+    """One lockstep exchange's framing, both ends in this process (the sensor datagram built
+    and decoded, the answer built and decoded), without a session, with one (the fifth frame,
+    channel 14 and the autopilot's check of the session, :class:`autopilot.link.sanity.
+    SessionGate`) and signed as well (MAVLink 2 signing of every frame and its check); us per
+    exchange, medians of interleaved runs."""
+    from airship.io import hil_wire
+    from autopilot.link import sanity
+
+    prof = V.PAPER_DT
+    v = measure(Plant(prof, get_scenario("I").env, get_scenario("I").x0)).values
+    cmd = np.array([3e4, -2e4, 0.1, 0.2, -0.2, 0.1, 0.05])
+    key = bytes(range(1, 33))
+
+    def ends(session: int, signed: bool):
+        k = key if signed else None
+        sitl = hil_wire.SensorLink(mav.Codec(1, mav.dialect.MAV_COMP_ID_USER1, key=k), prof,
+                                   session=session)
+        ap = hil_wire.ActuatorLink(mav.Codec(1, 1, key=k), prof)
+        gate = sanity.SessionGate()
+        tu = [0]
+
+        def exchange():
+            tu[0] += 10_000
+            t = tu[0]
+            ap.measurement(sitl.datagram(v, t))
+            if ap.session != gate.session and \
+                    gate.check(ap.session, ap.reset) == sanity.NEW_SESSION:
+                gate.join(ap.session)
+            if sitl.answers(ap.answer(t, cmd, True, True, 10_000, gate.session), t)[0] is None:
+                raise RuntimeError("the exchange failed")
+        exchange()
+        return exchange
+
+    cases = {"plain": ends(0, False), "session": ends(hil_wire.new_session(), False),
+             "signed": ends(hil_wire.new_session(), True)}
+    runs: dict[str, list] = {name: [] for name in cases}
+    for _ in range(repeats):  # interleaved: the machine's load falls on all alike
+        for name, call in cases.items():
+            t0 = time.perf_counter()
+            for _ in range(n):
+                call()
+            runs[name].append((time.perf_counter() - t0) / n * 1e6)
+    us = {name: statistics.median(r) for name, r in runs.items()}
+    return {"exchange_plain_us": round(us["plain"], 3),
+            "exchange_session_us": round(us["session"], 3),
+            "exchange_signed_us": round(us["signed"], 3),
+            "session_added_us": round(max(0.0, us["session"] - us["plain"]), 3),
+            "signing_added_us": round(max(0.0, us["signed"] - us["session"]), 3)}
+
+
 def protection_bench() -> dict:
     """What the HIL link's default protection costs per exchange: the sanity check of a sensor
-    datagram (:func:`autopilot.link.sanity.sensor_fault`) and one count of strangers'
+    datagram (:func:`autopilot.link.sanity.sensor_fault`), one count of strangers'
     datagrams with none waiting (:meth:`airship.io.udp.PeerSocket.drain`, done every 0.2 s of
     wall time by the autopilot and every 100 plant steps by the SITL; the connected socket
-    itself costs nothing: the kernel filters)."""
+    itself costs nothing: the kernel filters) and the session (:func:`exchange_bench`); and
+    the signed link's cost per exchange, the default's and signing's."""
     from airship.io.udp import PeerSocket
     from autopilot.link import sanity
     from gcs_tools.rig import free_udp_ports
@@ -146,8 +199,11 @@ def protection_bench() -> dict:
         drain = _per_call_us([link.drain] * n)
     finally:
         link.close()
-    return {"sanity_check_us": round(check, 3), "drain_empty_us": round(drain, 3),
-            "per_exchange_us": round(check + drain / 100.0, 3), "target_per_exchange_us": 10.0}
+    ex = exchange_bench()
+    default = check + drain / 100.0 + ex["session_added_us"]
+    return {"sanity_check_us": round(check, 3), "drain_empty_us": round(drain, 3), **ex,
+            "per_exchange_us": round(default, 3), "target_per_exchange_us": 10.0,
+            "signed_per_exchange_us": round(default + ex["signing_added_us"], 3)}
 
 
 def parts_bench() -> dict:
