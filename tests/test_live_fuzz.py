@@ -328,11 +328,6 @@ def test_resident_memory_stays_bounded(fuzzed):
     assert end is not None and end - start < RSS_GROWTH_KIB, (start, end)
 
 
-@pytest.mark.xfail(strict=True, reason="product bug: the ground link takes the vehicle's own "
-                   "signed frames, sent back by a stranger, as trusted traffic (the codec "
-                   "checks the signature and the stream's timestamp, and the vehicle's own "
-                   "stream 0/SYSID/1 is new to it), so the stranger is 'heard' and holds the "
-                   "ground-station failsafe off, which docs/signing.md says it cannot")
 def test_reflected_frames_do_not_hold_the_ground_failsafe_off(fuzzed):
     """The owner quiet for FS_GCS_TIMEOUT + 2.5 s after the flight, the vehicle still armed: the
     failsafe is due, whatever the reflector sends back."""

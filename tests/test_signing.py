@@ -185,6 +185,33 @@ def test_only_trusted_traffic_keeps_a_station_heard_for_the_failsafe():
         gcs.close()
 
 
+def test_the_vehicles_own_signed_frames_sent_back_are_not_a_station():
+    """A stranger that reflects the vehicle's own signed telemetry passes the signature check
+    (same key, a stream new to the vehicle): the frames are dropped and counted, the stranger is
+    never heard (it cannot hold the ground-station failsafe off) and takes no route."""
+    v = Vehicle(V.PAPER_DT, {**table.load_set("do-bsmc2"), "SIGN_REQUIRE": 1})
+    gcs = GcsLink(v, gcs_port=9, signing_key=KEY)
+    port = gcs.sock.getsockname()[1]
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            s.settimeout(2.0)
+            s.sendto(mav.Codec(66, 1).encode(heartbeat()), ("127.0.0.1", port))
+            for _ in range(20):
+                gcs.poll()
+                time.sleep(0.02)
+            frame = s.recv(65536)  # the vehicle's own signed frame, to the stranger
+            assert mav.Codec(255, 190, key=KEY).decode(frame)[0].get_signed()
+            s.sendto(frame, ("127.0.0.1", port))
+            time.sleep(0.05)
+            gcs.poll()
+            assert s.getsockname() not in gcs.heard and not gcs.routes
+            assert gcs.link_stats()["own_frames"] >= 1
+            assert gcs._link_errors()[0] >= 1
+    finally:
+        gcs.close()
+
+
 # -- the two processes ---------------------------------------------------------------------
 
 def _raw(port: int, data: bytes) -> None:

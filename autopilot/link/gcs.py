@@ -139,6 +139,7 @@ class GcsLink(ParamProtocol, CommandProtocol, FtpProtocol, VehicleMessages):
         self.sim_clock = False
         self.refused = 0   # PARAM_SETs refused
         self.ignored = 0   # messages dropped for values nothing here can use
+        self.own_frames = 0  # frames from this vehicle's own id, dropped (a loop, a reflector)
         self.read_deferred = 0     # polls that left datagrams waiting for the next one
         self.streams_deferred = 0  # station stream datagrams put off to a later poll
         self.refusals: dict[str, int] = {}   # frames refused for want of a signature, by type
@@ -181,7 +182,8 @@ class GcsLink(ParamProtocol, CommandProtocol, FtpProtocol, VehicleMessages):
         """The station table's and the budgets' counters (the autopilot's exit statistics)."""
         return {**self.stations.stats(), "stations_max": self._bound(),
                 "read_deferred": self.read_deferred,
-                "streams_deferred": self.streams_deferred, "routes": len(self.routes)}
+                "streams_deferred": self.streams_deferred, "routes": len(self.routes),
+                "own_frames": self.own_frames}
 
     def _learn_route(self, src: tuple[int, int], addr) -> None:
         self.routes.pop(src, None)
@@ -268,6 +270,16 @@ class GcsLink(ParamProtocol, CommandProtocol, FtpProtocol, VehicleMessages):
         msgs = self.codec.decode(data)
         if not msgs:
             return  # garbage: counted by the codec, and not a station
+        own = (self.sysid, 1)
+        theirs = [m for m in msgs
+                  if (m.get_header().srcSystem, m.get_header().srcComponent) != own]
+        if len(theirs) < len(msgs):
+            # The vehicle's own frames coming back (a routing loop, or a stranger reflecting
+            # its signed telemetry, which passes the signature check): never a station's word.
+            self.own_frames += len(msgs) - len(theirs)
+            msgs = theirs
+            if not msgs:
+                return
         now = self.clock()
         signing = self.codec.key is not None
         signed = signing and any(m.get_signed() for m in msgs)
@@ -422,10 +434,10 @@ class GcsLink(ParamProtocol, CommandProtocol, FtpProtocol, VehicleMessages):
 
     def _link_errors(self) -> tuple[int, int]:
         """SYS_STATUS's ``errors_comm`` and ``errors_count1``: the frames the codec dropped
-        (damaged, or signed and failing the check) and those refused for want of a
-        signature."""
+        (damaged, or signed and failing the check) with the vehicle's own frames coming back,
+        and those refused for want of a signature."""
         c = self.codec
-        dropped = c.bad + sum(getattr(c, r) for r in signing.REASONS)
+        dropped = c.bad + sum(getattr(c, r) for r in signing.REASONS) + self.own_frames
         return min(65535, dropped), min(65535, sum(self.refusals.values()))
 
     def signing_stats(self) -> dict:
