@@ -37,9 +37,9 @@ from gcs_tools.rig import free_instance, free_udp_ports, last_json, stop_process
 
 PAIR = {"scenario": "I", "disturbance_scale": 0.0127, "controller": "do-bsmc2",
         "reference": "helix", "telemetry": "on", "SCHED_CTRL_HZ": 100}
-# The lockstep exchange's datagrams: ODOMETRY + AOA_SSA + AIRSPEED + HIL_STATE_QUATERNION, and
-# HIL_ACTUATOR_CONTROLS.
-SENSOR_BYTES, ANSWER_BYTES = 351, 93
+# The lockstep exchange's datagrams: ODOMETRY + AOA_SSA + AIRSPEED + HIL_STATE_QUATERNION +
+# NAMED_VALUE_INT (the session), and HIL_ACTUATOR_CONTROLS.
+SENSOR_BYTES, ANSWER_BYTES = 379, 93
 STOP = b"stop"
 
 
