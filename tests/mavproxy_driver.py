@@ -10,6 +10,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Sequence
 
 
 def mavproxy_path() -> str:
@@ -21,14 +22,21 @@ def mavproxy_path() -> str:
 
 
 class MavProxy:
-    """``mavproxy.py --master=udpin:127.0.0.1:PORT`` with its console on a pipe."""
+    """``mavproxy.py --master=udpin:127.0.0.1:PORT`` with its console on a pipe; given several
+    ports, one ``--master`` for each, in that order (MAVProxy's links 0, 1, ...).
 
-    def __init__(self, port: int, workdir: pathlib.Path):
+    MAVProxy records what it receives and sends in :attr:`tlog` (``mav.tlog`` in its state
+    directory; the low two bits of each record's time are the link, 3 for what it sent)."""
+
+    def __init__(self, port: int | Sequence[int], workdir: pathlib.Path):
         workdir.mkdir(parents=True, exist_ok=True)
+        ports = [port] if isinstance(port, int) else list(port)
+        self.tlog = workdir / "mav.tlog"
         self.log = open(workdir / "mavproxy.log", "w")
         env = {**os.environ, "MAVLINK20": "1"}
         self.proc = subprocess.Popen(
-            [sys.executable, mavproxy_path(), f"--master=udpin:127.0.0.1:{port}",
+            [sys.executable, mavproxy_path(),
+             *(f"--master=udpin:127.0.0.1:{p}" for p in ports),
              f"--state-basedir={workdir}", "--nowait"],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
             bufsize=1, cwd=workdir, env=env)
