@@ -26,7 +26,7 @@ from gcs_tools.campaign.store import held_rows
 
 DRAWN = ("seed", "start_north", "start_east", "start_down", "disturbance_azimuth_deg",
          "aero_xy", "aero_z", "aero_moment", "gust_start", "gust_length", "gust_speed",
-         "gust_heading_deg", "turbulence_sigma", "duration_s", "vehicle")
+         "gust_heading_deg", "turbulence_sigma", "vehicle")
 """What two paired runs must share (the draws and the flight), where a row has it."""
 NAMES = {"steady_rms_error_m": "steady", "rms_error_after_60s_m": "after 60 s"}
 
