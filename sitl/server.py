@@ -138,9 +138,8 @@ class Server:
                   f"(ours {self.session_name}), {told[0]} in all", file=sys.stderr,
                   flush=True)
         if told[1] > self._told[1]:
-            why = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in refused.items() if v)
-            print(f"sitl: HIL: {told[1] - self._told[1]} frames refused by signing ({why} in "
-                  "all)", file=sys.stderr, flush=True)
+            print(f"sitl: HIL: {told[1] - self._told[1]} frames refused by signing "
+                  f"({hil_wire.refusals_text(refused)} in all)", file=sys.stderr, flush=True)
         if told != self._told:
             self._told, self._told_at = told, now
 
@@ -153,7 +152,7 @@ class Server:
     @property
     def session_name(self) -> str:
         """The session id as the reports write it (six hexadecimal digits, or none)."""
-        return f"{self.link.session:06x}" if self.link.session else "none"
+        return hil_wire.session_name(self.link.session)
 
     def _datagram(self) -> tuple[int, bytes]:
         tu = mav.usec(self.plant.t)

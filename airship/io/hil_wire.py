@@ -118,6 +118,16 @@ def new_session() -> int:
     return secrets.randbelow(SESSION_MAX) + 1
 
 
+def session_name(session: int | None) -> str:
+    """A session id as the reports write it: six hexadecimal digits, or "none"."""
+    return f"{session:06x}" if session else "none"
+
+
+def refusals_text(refused: dict[str, int]) -> str:
+    """What :meth:`_Link.refused` counts, as the reports write it ("bad signature 3, ...")."""
+    return ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in refused.items() if v)
+
+
 # ---------------------------------------------------------------------------------------------
 # Bytes.
 
@@ -557,11 +567,10 @@ class _Link:
         if not self.iflags:
             return self.codec.decode(data), False
         c = self.codec
-        before = c.bad_signature + c.replayed + c.stale + c.too_many_streams
+        before = sum(getattr(c, r) for r in signing.REASONS)
         msgs = c.decode(data)
         taken = [m for m in msgs if m.get_signed()]
-        refused = len(taken) < len(msgs) or \
-            c.bad_signature + c.replayed + c.stale + c.too_many_streams > before
+        refused = len(taken) < len(msgs) or sum(getattr(c, r) for r in signing.REASONS) > before
         return taken, refused
 
     def refused(self) -> dict[str, int]:

@@ -215,16 +215,15 @@ class Autopilot:
         if g.other > self._other_said and now_wall - self._other_wall >= STRANGERS_SAY_S:
             self._say((Say(Severity.WARNING,
                            f"HIL: {g.other - self._other_said} datagrams of another session "
-                           f"dropped (last {sanity.session_name(g.last_other)}, ours "
-                           f"{sanity.session_name(g.session)}), {g.other} in all"),))
+                           f"dropped (last {hil_wire.session_name(g.last_other)}, ours "
+                           f"{hil_wire.session_name(g.session)}), {g.other} in all"),))
             self._other_said, self._other_wall = g.other, now_wall
         refused = self.wire.refused()
         self._signing_refused = n = sum(refused.values())
         if n > self._signing_said and now_wall - self._signing_wall >= STRANGERS_SAY_S:
-            why = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in refused.items() if v)
             self._say((Say(Severity.WARNING,
                            f"HIL: {n - self._signing_said} frames refused by signing "
-                           f"({why} in all)"),))
+                           f"({hil_wire.refusals_text(refused)} in all)"),))
             self._signing_said, self._signing_wall = n, now_wall
 
     # -- one scheduler step ------------------------------------------------------------------
@@ -359,7 +358,7 @@ class Autopilot:
         announced (an explicit reset), which is a new simulation."""
         if self.gate.join(session):
             self._say((Say(Severity.NOTICE,
-                           f"HIL: the SITL started session {sanity.session_name(session)}"),))
+                           f"HIL: the SITL started session {hil_wire.session_name(session)}"),))
             self._time_went_back(m)
 
     def _time_went_back(self, m: Measurement) -> None:
@@ -449,7 +448,7 @@ class Autopilot:
                if v.measurement is not None and v.log is not None else None)
         return {**self.stats.summary(), **self.codec.stats(),
                 "strangers": self.link_socket.strangers,
-                "session": sanity.session_name(self.gate.session),
+                "session": hil_wire.session_name(self.gate.session),
                 "sessions": self.gate.joined, "other_session": self.gate.other,
                 "hil_signed": self.codec.key is not None, "tracking_error_m": err,
                 "armed": v.armed, "mode": MODES[v.mode], "mission_current": v.mission_current}

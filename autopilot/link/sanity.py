@@ -139,8 +139,3 @@ class SessionGate:
         self.session = session
         self.joined += 1
         return ends
-
-
-def session_name(session: int | None) -> str:
-    """A session id as the reports write it: six hexadecimal digits, or "none"."""
-    return f"{session:06x}" if session else "none"
