@@ -264,7 +264,10 @@ def test_both_processes_fly_the_quiet_flight_to_its_end(fuzzed):
     assert len(f.corpus.shots) == PLAN.total == 30_000
     assert f.fuzzer.sent == PLAN.total and f.fuzzer.failed == 0
     assert f.fuzzer.in_flight  # every datagram went out while the airship flew
-    assert f.reflector.reflected > 100  # and the reflector had the vehicle's frames to send
+    # The reflector had the vehicle's frames to send: since its own frames are dropped the
+    # stranger is never heard, gets only what a station seen but unheard gets (56 to a few
+    # hundred a run, with the pace), and the failsafe test below needs some of them.
+    assert f.reflector.reflected > 20
     # The flight went on to its planned end, one tick for each exchange.
     steps = int(round(DURATION * 100))
     assert f.states["times"][-1] == pytest.approx(DURATION, abs=1e-9)
