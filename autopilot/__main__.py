@@ -8,9 +8,19 @@ and EEPROM); ``--wipe`` forgets the stored values and the mission. A stored file
 or of the wrong layout is never used: the previous version is, else the defaults (no
 mission), and the autopilot says which and why on stderr and to the ground stations. It boots
 disarmed in HOLD, unless the SITL is flying the flight it was flying when it stopped: armed,
-mode and mission item are stored on every change (``flight.json``, written off the control
-task), and a first sensor datagram past the start, not older than that state, resumes them,
-saying so (a restart in flight, as ArduPilot's after a watchdog reset).
+mode and mission item are stored on every change (``flight.json``), and a first sensor
+datagram past the start, not older than that state, resumes them, saying so (a restart in
+flight, as ArduPilot's after a watchdog reset).
+
+Saves: the parameters at every accepted PARAM_SET, the mission at every upload, clear and
+jump, the flight state and the signing timestamp are queued to one writer thread
+(:class:`autopilot.link.store.Writer`), off the control task, as ArduPilot's storage thread
+writes what AP_Param queues: the answer (PARAM_VALUE, MISSION_ACK) goes out at once and the
+file follows within milliseconds, the latest queued for a file winning. A clean stop (SIGTERM,
+SIGINT, ``--idle-timeout``) writes everything queued before the process exits; a ``kill -9``
+loses at most a save queued in those last milliseconds (each file is then its previous
+version, whole). A write that fails is said (STATUSTEXT ERROR and stderr: the store, its file,
+why) and the flight goes on, the value in force but not kept.
 
 Identity: the MAVLink system id is the parameter SYSID_THISMAV, which starts at 1 + N for
 ``--instance N`` (1 for instance 0; a ``--defaults`` file or a stored PARAM_SET may set
@@ -161,7 +171,24 @@ def main(argv=None) -> int:
         for name in (PARAMS_FILE, MISSION_FILE, FLIGHT_FILE):
             for p in (state_dir / name, store.previous(state_dir / name)):
                 p.unlink(missing_ok=True)
-    params = store.ParamStore(state_dir / PARAMS_FILE, start)
+    # SIGTERM and SIGINT stop the process cleanly from here on, the loop's work done or not.
+    stop = _Stop()
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    writer = store.Writer()  # every store of the process, off the control task
+    try:
+        return _fly(ap, args, start, mode, state_dir, writer, stop)
+    finally:
+        # Closed after the last save was queued (the loop's, the ground link's at its close).
+        if not writer.close():
+            print("autopilot: stores still being written at exit", file=sys.stderr)
+        for text in writer.take_texts():
+            print(f"autopilot: {text}", file=sys.stderr)
+
+
+def _fly(ap, args, start: dict, mode: int | None, state_dir: Path, writer, stop) -> int:
+    """Everything after the command line: the stores, the links, the loop until it stops."""
+    params = store.ParamStore(state_dir / PARAMS_FILE, start, writer)
     key, stamp, key_note = _signing_key(ap, args, state_dir / SIGNING_FILE)
     hil_key, hil_key_note = _hil_key(ap, args)
     vehicle = Vehicle(V.get_profile(args.vehicle), params.values(), reference=args.reference,
@@ -177,7 +204,7 @@ def main(argv=None) -> int:
         say(Severity.WARNING, f"HIL signing: {hil_key_note}")
         print(f"autopilot: --hil-key-file: {hil_key_note}", file=sys.stderr)
     sysid = int(vehicle.params["SYSID_THISMAV"])
-    missions = _mission_server(state_dir / MISSION_FILE, vehicle, say, sysid)
+    missions = _mission_server(state_dir / MISSION_FILE, vehicle, say, sysid, writer)
     resume, note = store.load_last_good(state_dir / FLIGHT_FILE, store.FLIGHT_FORMAT,
                                         empty="no flight to resume")
     if note:
@@ -202,10 +229,21 @@ def main(argv=None) -> int:
     try:
         gcs = GcsLink(vehicle, send, listen, on_param_change=params.save, missions=missions,
                       notes=notes, signing_key=key, signing_timestamp=stamp,
-                      key_path=state_dir / SIGNING_FILE)
+                      key_path=state_dir / SIGNING_FILE, writer=writer)
     except OSError as exc:
         print(f"autopilot: cannot bind UDP port {listen}: {exc.strerror}", file=sys.stderr)
         return 2
+    try:
+        return _serve(args, vehicle, gcs, say, stop, hil_port=hil_port, sitl_port=sitl_port,
+                      flight_store=state_dir / FLIGHT_FILE, resume=resume, hil_key=hil_key,
+                      writer=writer, sysid=sysid)
+    finally:
+        gcs.close()  # the signing timestamp's last save queued and written
+
+
+def _serve(args, vehicle: Vehicle, gcs: GcsLink, say, stop, *, hil_port: int,
+           sitl_port: int, flight_store: Path, resume, hil_key, writer, sysid: int) -> int:
+    """The telemetry and the loop, served until the SITL stays away or ``stop`` (a signal)."""
     try:
         telemetry = (_telemetry(args, vehicle.params, sysid) if args.telemetry == "on"
                      else None)
@@ -215,25 +253,23 @@ def main(argv=None) -> int:
     try:
         loop = Autopilot(vehicle, gcs, hil_port, sitl_port, telemetry=telemetry,
                          realtime=args.realtime, speedup=args.speedup,
-                         flight_store=state_dir / FLIGHT_FILE, resume=resume,
-                         hil_key=hil_key)
+                         flight_store=flight_store, resume=resume, hil_key=hil_key,
+                         writer=writer)
     except OSError as exc:
         print(f"autopilot: cannot bind UDP port {hil_port}: {exc.strerror}", file=sys.stderr)
+        if telemetry is not None:
+            telemetry.close()
         return 2
-    gcs.poll()  # the first HEARTBEAT, before what the vehicle has to say
-    say.to(gcs)
-    _serving(gcs, lambda: warm_up(vehicle))
-
-    def _stop(signum, frame):
-        loop.stop = True
-
-    signal.signal(signal.SIGTERM, _stop)
-    signal.signal(signal.SIGINT, _stop)
     try:
+        gcs.poll()  # the first HEARTBEAT, before what the vehicle has to say
+        say.to(gcs)
+        _serving(gcs, lambda: warm_up(vehicle), lambda: stop.requested)
+        stop.loop = loop  # from here a signal ends the loop, which then returns
+        if stop.requested:
+            loop.stop = True
         stats = loop.run(args.idle_timeout)
     finally:
         loop.close()
-        gcs.close()
         if telemetry is not None:
             telemetry.close()
     print(json.dumps({**stats, "sysid": sysid, "param_sets_refused": gcs.refused,
@@ -330,10 +366,11 @@ def warm_up(vehicle: Vehicle) -> None:
     MissionReference(wpl.helix_mission(home, turns=0.25), home, 0.0, x[S.PN]).sample(1.0)
 
 
-def _serving(gcs: GcsLink, work) -> None:
+def _serving(gcs: GcsLink, work, stopped=lambda: False) -> None:
     """Run ``work`` while the ground link answers stations and sends its streams, so that a
     station connecting while the kernels compile sees the vehicle and hears why it waits
-    (the notes it gets on first contact); ``work``'s exception is raised here."""
+    (the notes it gets on first contact); ``work``'s exception is raised here. Returns at
+    once when ``stopped()`` (a clean stop asked for: ``work``, a daemon thread, is left)."""
     failed: list[BaseException] = []
 
     def run():
@@ -344,11 +381,25 @@ def _serving(gcs: GcsLink, work) -> None:
 
     worker = threading.Thread(target=run, name="warm-up", daemon=True)
     worker.start()
-    while worker.is_alive():
+    while worker.is_alive() and not stopped():
         gcs.poll()
         worker.join(0.05)
     if failed:
         raise failed[0]
+
+
+class _Stop:
+    """SIGTERM and SIGINT: a clean stop, the stores' queued saves written before the exit.
+    Before the loop exists it is :attr:`requested`; then it ends :attr:`loop`."""
+
+    def __init__(self):
+        self.requested = False
+        self.loop = None
+
+    def __call__(self, signum, frame) -> None:
+        self.requested = True
+        if self.loop is not None:
+            self.loop.stop = True
 
 
 class _Announcer:
@@ -370,14 +421,15 @@ class _Announcer:
         self._link = link
 
 
-def _mission_server(path: Path, vehicle: Vehicle, say, sysid: int):
+def _mission_server(path: Path, vehicle: Vehicle, say, sysid: int, writer=None):
     """The mission protocol, with the stored mission in force from the start (else its last
-    good version, else none, saying which and why); it speaks through ``say(severity, text)``.
+    good version, else none, saying which and why); it speaks through ``say(severity, text)``
+    and saves through ``writer`` (:class:`autopilot.link.store.Writer`).
     """
     from autopilot.link.missions import MissionServer
 
     server = MissionServer(None, sysid=sysid, on_change=vehicle.set_mission, statustext=say,
-                           on_current=vehicle.set_current)
+                           on_current=vehicle.set_current, writer=writer)
     items, current, note = store.load_mission(path, server.max_items, mav.enum_name)
     if note:
         say(Severity.WARNING, f"Mission: {note}")

@@ -8,6 +8,7 @@ import struct
 import time
 
 from airship.io import mavlink as mav
+from autopilot.link import store as stores
 from gcs_tools.ground.client import GroundClient
 
 d = mav.dialect
@@ -91,11 +92,28 @@ def test_manual_mode_drives_the_actuators_from_manual_control(rig):
     g.wait("SERVO_OUTPUT_RAW", lambda m: m.servo1_raw == 1500, timeout=10)
 
 
+def _saved(path, name: str, value: float, timeout: float = 5.0) -> None:
+    """Until the parameter store holds ``name`` = ``value``: the autopilot answers a PARAM_SET
+    at once and its writer thread saves it right after (as ArduPilot's storage thread does)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        try:
+            if (stores.load(path, "params") or {}).get(name) == value:
+                return
+        except stores.StoreError:
+            pass  # not there yet, or caught between the write and the rename
+        time.sleep(0.01)
+    raise AssertionError(f"{name} = {value} not saved to {path} within {timeout:g} s")
+
+
 def test_a_set_value_survives_kill_9_and_a_cut_off_store_is_never_taken(rig):
     r = rig()
     g = r.ground
+    params = r.dir / "state" / "params.json"
     assert g.param_set("VEL_K3", 2.5) == (2.5, "")
+    _saved(params, "VEL_K3", 2.5)  # two saves, so that the previous version has VEL_K3 only
     assert g.param_set("ATT_K1", 0.75) == (0.75, "")
+    _saved(params, "ATT_K1", 0.75)
     r.autopilot.send_signal(signal.SIGKILL)
     r.autopilot.wait()
     r.start_autopilot()

@@ -109,6 +109,8 @@ class GcsLink(ParamProtocol, CommandProtocol, FtpProtocol, VehicleMessages):
         signing timestamp to start from (:func:`autopilot.link.store.load_key`).
     key_path : where SETUP_SIGNING's key is kept (:func:`autopilot.link.store.save_key`);
         None: in memory only.
+    writer : the process's :class:`autopilot.link.store.Writer`, for the signing timestamp
+        (None: the link's own, :class:`autopilot.link.store.TimestampKeeper`).
 
     ``sim_clock``: set by the loop in lockstep; the streams then follow ``t_sim`` too (module
     doc). The system id is the vehicle's ``SYSID_THISMAV`` when the link is made (a change
@@ -118,13 +120,13 @@ class GcsLink(ParamProtocol, CommandProtocol, FtpProtocol, VehicleMessages):
     def __init__(self, vehicle: Vehicle, gcs_port: int = GCS_PORT, bind_port: int = 0,
                  on_param_change=None, missions=None, notes=(), clock=time.monotonic,
                  signing_key: bytes | None = None, signing_timestamp: int = 0,
-                 key_path: str | Path | None = None):
+                 key_path: str | Path | None = None, writer=None):
         self.vehicle = vehicle
         self.sysid = int(vehicle.params["SYSID_THISMAV"])
         self.codec = mav.Codec(src_system=self.sysid, src_component=1, key=signing_key,
                                timestamp=signing_timestamp)
         self.key_path = key_path
-        self._stamps = store.TimestampKeeper(key_path, SIGNING_KEEP_S, clock())
+        self._stamps = store.TimestampKeeper(key_path, SIGNING_KEEP_S, clock(), writer)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", bind_port))
         self.sock.setblocking(False)

@@ -111,7 +111,8 @@ class Autopilot:
 
     def __init__(self, vehicle: Vehicle, gcs, hil_port: int, sitl_port: int,
                  telemetry=None, realtime: bool = False, speedup: float = 1.0,
-                 flight_store=None, resume: dict | None = None, hil_key: bytes | None = None):
+                 flight_store=None, resume: dict | None = None, hil_key: bytes | None = None,
+                 writer: store.Writer | None = None):
         self.vehicle = vehicle
         self.gcs = gcs
         if gcs is not None:
@@ -131,9 +132,12 @@ class Autopilot:
         self._strangers_watched = 0.0
         self._last_t = -1.0  # s, the last sensor datagram taken (-1: none yet)
         self._gcs_last: float | None = None  # wall clock: the last word from any station
-        # The flight state a restart resumes from, written off the control task on change.
+        # The flight state a restart resumes from, written off the control task on change by
+        # the process's store writer (``writer``; else one of the loop's own). The loop says
+        # what any store of that writer failed to write.
         self.flight_store = flight_store
-        self.writer = store.Writer() if flight_store is not None else None
+        self._own_writer = writer is None and flight_store is not None
+        self.writer = store.Writer() if self._own_writer else writer
         self._flight_saved = vehicle.flight_state() if resume is None else None
         self._resume = resume
         self._gcs_check = 0.0
@@ -154,13 +158,13 @@ class Autopilot:
 
     def close(self) -> None:
         self.link_socket.close()
-        if self.writer is not None:
+        if self._own_writer:
             self.writer.close()
 
     def _persist(self, t: float) -> None:
         """Queue the flight state for the store when it changed (armed, mode, item)."""
         state = self.vehicle.flight_state()
-        if state != self._flight_saved and self.writer is not None:
+        if state != self._flight_saved and self.flight_store is not None:
             self._flight_saved = state
             armed, mode, current = state
             self.writer.save(self.flight_store, store.FLIGHT_FORMAT,
@@ -388,6 +392,13 @@ class Autopilot:
         if self.gcs is not None:
             self.gcs.say(said)
 
+    def _store_failures(self) -> None:
+        """Say the writer's failed writes (parameters, mission, flight state, signing
+        timestamp: which store, its file and why) to every station and on stderr."""
+        for text in self.writer.take_texts():
+            self._say((Say(Severity.ERROR, text),))
+            print(f"autopilot: {text}", file=sys.stderr, flush=True)
+
     # -- the loop ----------------------------------------------------------------------------
     def run(self, idle_timeout: float | None = None, max_ticks: int | None = None) -> dict:
         """Serve until the SITL has been quiet ``idle_timeout`` s (None: until :attr:`stop`)."""
@@ -436,9 +447,7 @@ class Autopilot:
                 self._strangers_watched = now
                 self._watch_strangers(now)
                 if self.writer is not None:
-                    for path, why in self.writer.take_errors():
-                        self._say((Say(Severity.ERROR,
-                                       f"Flight state not saved ({path}): {why}"),))
+                    self._store_failures()
             quiet_since = self.last_packet_wall if self.last_packet_wall is not None else start
             if idle_timeout is not None and now - quiet_since > idle_timeout:
                 break

@@ -8,9 +8,12 @@ a monotonic time and returns the messages to send with their destination; the li
 - **Upload** ("Upload a Mission to the Vehicle"): MISSION_COUNT starts a transaction with its
   sender (the partner); the vehicle pulls each item with MISSION_REQUEST_INT, addressed to
   the partner, and checks it on arrival (:func:`airship.mission.items.check_item`). The new mission
-  replaces the old one only after the last item, as one step, and is saved first; a refused
-  item, a timeout, a cancellation or a failed save leaves the old mission in force ("A new
-  mission should be fully uploaded and accepted before the old mission is replaced").
+  replaces the old one only after the last item, as one step, and is saved; a refused item,
+  a timeout or a cancellation leaves the old mission in force ("A new mission should be fully
+  uploaded and accepted before the old mission is replaced"). In the autopilot the save is
+  queued to its store writer's thread: the ACK does not wait for the disk, and a failed write
+  is said by the loop after it (the new mission in force, not kept). A server without a
+  writer saves at once, and a failed save refuses the upload.
   MISSION_COUNT 0 is a clear. Items may come as MISSION_ITEM_INT or the deprecated float
   MISSION_ITEM ("Protocol implementations must also support MISSION_ITEM and MISSION_REQUEST").
 - **Download**: MISSION_REQUEST_LIST -> MISSION_COUNT; MISSION_REQUEST_INT -> MISSION_ITEM_INT,
@@ -114,6 +117,11 @@ class MissionServer:
     on_current : callable(seq) or None
         Called when the current item changes (:meth:`set_current`, MISSION_SET_CURRENT, or
         0 after a new mission).
+    writer : autopilot.link.store.Writer or None
+        Queue the store file for this writer's thread, off the caller (the control task): the
+        mission is in force at the ACK, and a failed write is the writer owner's to report (the
+        mission stays in force, unkept). None: written at once, and a failed save refuses the
+        upload (MAV_MISSION_ERROR, the old mission in force).
 
     The link sets ``reply_text``, callable(severity, text, (system, component)): the words
     that answer one station's request (a refusal, its upload's timeout) go there, to that
@@ -131,7 +139,8 @@ class MissionServer:
                  max_items: int = MAX_ITEMS, item_timeout: float = 1.5, retries: int = 5,
                  on_change: Callable[[list], None] | None = None,
                  statustext: Callable[[int, str], None] | None = None,
-                 on_current: Callable[[int], None] | None = None):
+                 on_current: Callable[[int], None] | None = None,
+                 writer: store.Writer | None = None):
         for name, v in (("sysid", sysid), ("compid", compid)):
             if not isinstance(v, int) or not 1 <= v <= 255:
                 raise ValueError(f"{name} must be an integer in 1..255, got {v!r}")
@@ -143,6 +152,7 @@ class MissionServer:
         if not isinstance(retries, int) or retries < 0:
             raise ValueError(f"retries must be an integer >= 0, got {retries!r}")
         self.store_path = store_path
+        self.writer = writer
         self.sysid = sysid
         self.compid = compid
         self.max_items = max_items
@@ -400,7 +410,11 @@ class MissionServer:
     def _save(self, items, current: int) -> None:
         if self.store_path is None:
             return
-        store.save(self.store_path, store.MISSION_FORMAT, store.mission_data(items, current))
+        data = store.mission_data(items, current)  # new rows: a copy the items' changes miss
+        if self.writer is not None:
+            self.writer.save(self.store_path, store.MISSION_FORMAT, data)
+        else:
+            store.save(self.store_path, store.MISSION_FORMAT, data)
 
     def _load(self) -> None:
         if self.store_path is None:

@@ -4,12 +4,12 @@ the flight's state, the MAVLink signing key).
 A store file is one JSON document ``{"format": ..., "version": 1, "sha256": ..., "data": ...}``
 whose digest covers the canonical encoding of ``data``. :func:`save` writes a temporary file in
 the same directory, flushes and fsyncs it, renames it over the old one and fsyncs the
-directory, so a reader sees the old file or the new one, never a mix. :func:`load` refuses
-anything cut off, edited, of another format or, for the formats kept here (parameters, the
-mission), whose data does not have the layout they write, and says why;
-:func:`load_last_good` then falls back to the previous version (``.prev``), then to the
-defaults, and says which it took. Every store file is the owner's only (mode 0600): the
-signing key is a secret, and the others need no wider reading.
+directory, so a reader sees the old file or the new one, never a mix; the autopilot's saves
+go through one :class:`Writer`, a thread off the control task. :func:`load` refuses anything
+cut off, edited, of another format or, for the formats kept here, whose data does not have
+the layout they write, and says why; :func:`load_last_good` then falls back to the previous
+version (``.prev``), then to the defaults, and says which it took. Every store file is the
+owner's only (mode 0600): the signing key is a secret, and the others need no wider reading.
 """
 
 from __future__ import annotations
@@ -154,11 +154,13 @@ def load_last_good(path: str | os.PathLike, fmt: str, check=None, empty: str = "
 
 class ParamStore:
     """The values set over MAVLink, kept across restarts (atomic, crash-safe): :meth:`values`
-    are ``start`` (the defaults and the ready set) with the stored values over them."""
+    are ``start`` (the defaults and the ready set) with the stored values over them; saved by
+    ``writer``'s thread (:class:`Writer`), without one at once, on the caller."""
 
-    def __init__(self, path: Path, start: dict):
+    def __init__(self, path: Path, start: dict, writer: Writer | None = None):
         self.path = path
         self.start = dict(start)
+        self.writer = writer
         data, self.note = load_last_good(path, "params")
         self.saved: dict = {}
         self.refused: list[str] = []
@@ -174,8 +176,13 @@ class ParamStore:
         return {**self.start, **self.saved}
 
     def save(self, params: dict) -> None:
+        """Keep the values of ``params`` that differ from ``start``: queued (a copy, so that the
+        caller may change ``params`` at once), else written here (OSError if it cannot be)."""
         self.saved = {k: v for k, v in params.items() if self.start.get(k) != v}
-        save(self.path, "params", self.saved)
+        if self.writer is not None:
+            self.writer.save(self.path, "params", dict(self.saved))
+        else:
+            save(self.path, "params", self.saved)
 
 
 MISSION_FORMAT = "mission"
@@ -262,61 +269,79 @@ def _flight_layout(data) -> None:
 
 
 class Writer:
-    """Store saves off the control task: :meth:`save` queues the latest data for a path and a
-    thread writes it (:func:`save`: atomic and durable); a failed write is kept for the caller
-    to report (:meth:`take_errors`)."""
+    """Store saves off the control task, one thread for all the stores of a process:
+    :meth:`save` queues the data for a path (the latest queued for a path replaces what is not
+    written yet) and the thread writes it (:func:`save`: atomic and durable). A failed write is
+    kept for the one who reports them (:meth:`take_errors`, :meth:`take_texts`). :meth:`close`
+    writes what is queued first; a save after it is written at once, on the caller."""
 
     def __init__(self):
         self._pending: dict = {}
         self._cv = threading.Condition()
-        self._busy = False
-        self._closed = False
-        self._errors: list[tuple[str, str]] = []
+        self._busy = self._closed = False
+        self._errors: list[tuple[str, str, str]] = []  # (path, reason, format)
         self._thread = threading.Thread(target=self._run, name="store-writer", daemon=True)
         self._thread.start()
 
     def save(self, path, fmt: str, data) -> None:
+        """Queue ``data`` for ``path``; the caller hands a copy that nothing changes after."""
         with self._cv:
-            self._pending[str(path)] = (fmt, data)
-            self._cv.notify()
+            if not self._closed:
+                self._pending[str(path)] = (fmt, data)
+                self._cv.notify()
+                return
+        self._write(str(path), fmt, data)
+
+    def _write(self, path: str, fmt: str, data) -> None:
+        try:
+            save(path, fmt, data)
+        except Exception as exc:  # kept for the report: the thread goes on with the others
+            with self._cv:
+                self._errors.append((path, str(exc) or type(exc).__name__, fmt))
 
     def _run(self) -> None:
         while True:
             with self._cv:
                 while not self._pending and not self._closed:
                     self._cv.wait()
-                if not self._pending and self._closed:
-                    return
-                path, (fmt, data) = self._pending.popitem()
+                if not self._pending:
+                    return  # closed, and everything written
+                path = next(iter(self._pending))  # the oldest first: none waits for ever
+                fmt, data = self._pending.pop(path)
                 self._busy = True
-            try:
-                save(path, fmt, data)
-                failed = None
-            except (OSError, ValueError) as exc:
-                failed = (path, str(exc))
+            self._write(path, fmt, data)
             with self._cv:
-                if failed is not None:
-                    self._errors.append(failed)
                 self._busy = False
                 self._cv.notify_all()
 
-    def take_errors(self) -> list[tuple[str, str]]:
-        """The writes that failed since the last call: (path, reason)."""
+    def _take(self) -> list[tuple[str, str, str]]:
         with self._cv:
             errors, self._errors = self._errors, []
         return errors
+
+    def take_errors(self) -> list[tuple[str, str]]:
+        """The writes that failed since the last call: (path, reason)."""
+        return [(path, why) for path, why, _ in self._take()]
+
+    def take_texts(self) -> list[str]:
+        """The writes that failed since the last call, in words for a STATUSTEXT and the log:
+        which store, its file and why."""
+        return [f"{_STORES.get(fmt, 'Store')} not saved ({path}): {why}"
+                for path, why, fmt in self._take()]
 
     def flush(self, timeout: float = 5.0) -> bool:
         """Wait until every queued save is written; False if that took beyond ``timeout``."""
         with self._cv:
             return self._cv.wait_for(lambda: not self._pending and not self._busy, timeout)
 
-    def close(self) -> None:
-        self.flush()
+    def close(self, timeout: float = 5.0) -> bool:
+        """Write what is queued and end the thread; False if that took beyond ``timeout``."""
+        done = self.flush(timeout)
         with self._cv:
             self._closed = True
             self._cv.notify_all()
-        self._thread.join(5.0)
+        self._thread.join(timeout)
+        return done
 
 
 SIGNING_FORMAT = "signing"
@@ -362,25 +387,27 @@ class TimestampKeeper:
     """The signing timestamp kept in the key store at ``path`` every ``every`` s of the
     caller's clock and at the end, as the signing specification asks, so that after a restart
     it never goes back (:func:`load_key`'s timestamp). The periodic saves are written by a
-    :class:`Writer` thread, off the caller (the control task); nothing is written without a
-    key or a path."""
+    :class:`Writer` thread, off the caller (the control task): ``writer``, the process's,
+    whose owner reports its failed writes and closes it, else one of its own, made at the
+    first save; nothing is written without a key or a path."""
 
-    def __init__(self, path: str | os.PathLike | None, every: float, now: float):
+    def __init__(self, path: str | os.PathLike | None, every: float, now: float,
+                 writer: Writer | None = None):
         self.path, self.every, self._at = path, every, now
-        self._writer: Writer | None = None
+        self._writer, self._shared = writer, writer is not None
 
     def due(self, now: float) -> bool:
         return self.path is not None and now - self._at >= self.every
 
     def keep(self, key: bytes | None, timestamp: int, now: float) -> list[tuple[str, str]]:
-        """Queue ``key`` and ``timestamp`` for the store; the writes that failed since the
-        last call, (path, reason)."""
+        """Queue ``key`` and ``timestamp`` for the store; the writes of its own writer that
+        failed since the last call, (path, reason) (none with a shared one: its owner's)."""
         self._at = now
         if self.path is None or key is None:
             return []
         if self._writer is None:
             self._writer = Writer()
-        errors = self._writer.take_errors()
+        errors = [] if self._shared else self._writer.take_errors()
         self._writer.save(self.path, SIGNING_FORMAT, key_data(key, timestamp))
         return errors
 
@@ -391,10 +418,16 @@ class TimestampKeeper:
 
     def close(self, key: bytes | None, timestamp: int) -> None:
         """The end: what is queued written, then ``timestamp`` (with a key), at once."""
+        last = self.path is not None and key is not None
+        if self._shared:  # flushed, not closed: its owner reports a failure and closes it
+            if last:
+                self._writer.save(self.path, SIGNING_FORMAT, key_data(key, timestamp))
+            self._writer.flush()
+            return
         if self._writer is not None:
             self._writer.close()
             self._writer = None
-        if self.path is not None and key is not None:
+        if last:
             try:
                 save_key(self.path, key, timestamp)
             except (OSError, ValueError):
@@ -442,6 +475,9 @@ def read_key_file(path: str | os.PathLike) -> bytes | None:
         raise StoreError(f"{path}: not a key (64 hexadecimal digits, or a signing store)")
     return key if any(key) else None
 
+
+_STORES = {"params": "Parameters", MISSION_FORMAT: "Mission", FLIGHT_FORMAT: "Flight state",
+           SIGNING_FORMAT: "Signing timestamp"}  # the stores, in Writer.take_texts's words
 
 _LAYOUTS = {"params": _params_layout, MISSION_FORMAT: mission_from_data,
             FLIGHT_FORMAT: _flight_layout, SIGNING_FORMAT: key_from_data}
