@@ -16,6 +16,7 @@ from airship.physics import vehicle as V
 from autopilot.flight.vehicle import Vehicle
 from autopilot.link import gcs as gcs_link
 from autopilot.link.gcs import GcsLink
+from autopilot.link import gcs_stations
 from autopilot.link.gcs_stations import LIVE_S
 from gcs_tools.ground.client import GroundClient
 from link_serving import polled
@@ -241,6 +242,43 @@ def test_a_poll_reads_a_bounded_number_of_datagrams():
     finally:
         s.close()
         gcs.close()
+
+
+def test_a_poll_builds_a_bounded_number_of_stream_messages_and_the_rest_follow():
+    """The five 1 Hz status streams fall due together; each poll builds at most BUILD_BUDGET
+    of them (HEARTBEAT aside), the others go out at the next polls, none is lost or doubled."""
+    clock = Clock()
+    v = Vehicle(V.PAPER_DT, table.load_set("do-bsmc2"))
+    station = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    station.bind(("127.0.0.1", 0))
+    station.setblocking(False)
+    gcs = GcsLink(v, gcs_port=station.getsockname()[1], clock=clock)
+    codec = mav.Codec()
+    status = {"SYS_STATUS", "CURRENT_MODE", "HOME_POSITION", "EXTENDED_SYS_STATE",
+              "MISSION_CURRENT"}
+    per_datagram, seen = [], []
+    try:
+        for _ in range(300):  # 3 s of the link's clock, a poll every 10 ms
+            clock.t += 0.01
+            gcs.poll()
+            while True:
+                try:
+                    data = station.recv(65536)
+                except BlockingIOError:
+                    break
+                kinds = [m.get_type() for m in codec.decode(data)]
+                per_datagram.append([k for k in kinds if k != "HEARTBEAT"])
+                seen += kinds
+    finally:
+        station.close()
+        gcs.close()
+    assert max(len(k) for k in per_datagram) <= gcs_stations.BUILD_BUDGET
+    assert any(len(k) == gcs_stations.BUILD_BUDGET for k in per_datagram)
+    counts = {k: seen.count(k) for k in status}
+    # Once a second from the first poll (CURRENT_MODE and HOME_POSITION once more, told at
+    # once at the first poll): 3 of each in 3 s, none lost to the budget, none doubled.
+    told_at_once = {"CURRENT_MODE", "HOME_POSITION"}
+    assert all(c == 3 + (k in told_at_once) for k, c in counts.items()), counts
 
 
 # ---------------------------------------------------------------------------------------------

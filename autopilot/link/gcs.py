@@ -24,9 +24,10 @@ scripts expect of a vehicle (docs/ground-stations.md).
   100 a second at the station.
 - **Bounded work a poll.** A poll reads at most :data:`READ_BUDGET` datagrams (the rest wait
   for the next poll; ``read_deferred`` counts the polls that left some) and sends at most
-  :data:`SEND_BUDGET` stream datagrams (a station's due streams in one); stations whose
-  streams do not fit come first at the next poll (round robin), and a due HEARTBEAT is sent
-  regardless, so it is never starved. The control task's poll never waits on the ground.
+  :data:`SEND_BUDGET` stream datagrams (a station's due streams in one), built of at most
+  :data:`autopilot.link.gcs_stations.BUILD_BUDGET` messages (the most overdue first);
+  stations whose streams do not fit come first at the next poll (round robin), a due
+  HEARTBEAT is sent regardless. The control task's poll never waits on the ground.
 - **Commands** (:mod:`autopilot.link.gcs_commands`), **MAVFTP** (:mod:`autopilot.link.gcs_ftp`),
   **parameters** (:mod:`autopilot.link.gcs_params`) and **missions**
   (:class:`autopilot.link.missions.MissionServer`, when one is given).
@@ -67,7 +68,7 @@ from autopilot.link.gcs_commands import CommandProtocol
 from autopilot.link.gcs_ftp import FtpProtocol
 from autopilot.link.gcs_messages import VehicleMessages
 from autopilot.link.gcs_params import ParamProtocol
-from autopilot.link.gcs_stations import HEARTBEAT, PEER_TIMEOUT, StationTable
+from autopilot.link.gcs_stations import HEARTBEAT, PEER_TIMEOUT, StationTable, to_build
 from autopilot.link import store
 
 __all__ = ["GCS_PORT", "GCS_LISTEN_PORT", "PEER_TIMEOUT", "GcsLink", "mode_number"]
@@ -317,9 +318,11 @@ class GcsLink(ParamProtocol, CommandProtocol, FtpProtocol, VehicleMessages):
         n, budget, put_off = len(stations), SEND_BUDGET, None
         groups: dict[tuple, list] = {}
         start = self._turn % n
-        for k in range(n):
-            st = stations[(start + k) % n]
-            due = st.due(now, t_sim, period)
+        turn = [stations[(start + k) % n] for k in range(n)]
+        dues = [st.due(now, t_sim, period) for st in turn]
+        allowed = to_build(turn, dues, now, t_sim)
+        for k, st in enumerate(turn):
+            due = [mid for mid in dues[k] if mid in allowed]
             if due and budget <= 0:
                 self.streams_deferred += 1
                 put_off = (start + k) % n if put_off is None else put_off

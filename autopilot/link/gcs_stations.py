@@ -45,6 +45,12 @@ received", and FS_GCS_TIMEOUT's default."""
 PEER_TIMEOUT = 10.0
 """s (wall): a station not heard from this long is forgotten."""
 HEARTBEAT = mav.dialect.MAVLINK_MSG_ID_HEARTBEAT
+BUILD_BUDGET = 2
+"""Stream messages a poll builds at most, shared by the stations due them (a due HEARTBEAT is
+always built): streams due together go out over the next polls, most overdue first, so that
+no poll holds the control task (in lockstep, the SITL's next datagram) for long. At 100 Hz
+control that is 200 messages a second, five times the default streams with ATTITUDE at
+12.5 Hz; more asked for come later, as ArduPilot carries over what a loop had no time for."""
 
 
 class Station:
@@ -106,6 +112,23 @@ class Station:
         """Larger is kept: (signed with signing on, heard within LIVE_S, last heard)."""
         heard = -math.inf if self.heard is None else self.heard
         return (signing and self.signed, now - heard < LIVE_S, heard)
+
+
+def to_build(turn, dues, now: float, t_sim: float | None, budget: int = BUILD_BUDGET) -> set:
+    """The stream messages a poll builds for the stations ``turn`` due ``dues`` (one list of
+    message ids each): HEARTBEAT when due, then at most ``budget`` others, the most overdue
+    first (on the clock that made each due, at any station)."""
+    since: dict[int, float] = {}
+    for st, due in zip(turn, dues, strict=True):
+        for mid in due:
+            at = st.due_wall.get(mid, -math.inf) - now
+            if t_sim is not None:
+                at = min(at, st.due_sim.get(mid, -math.inf) - t_sim)
+            since[mid] = min(since.get(mid, math.inf), at)
+    allowed = {HEARTBEAT} if HEARTBEAT in since else set()
+    others = sorted((at, mid) for mid, at in since.items() if mid != HEARTBEAT)
+    allowed.update(mid for _, mid in others[:budget])
+    return allowed
 
 
 def next_due(now: float, period: float) -> float:

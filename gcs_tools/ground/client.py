@@ -150,6 +150,8 @@ class GroundClient:
             if self.signing_note:
                 print(f"airship: signing key: {self.signing_note}", file=sys.stderr)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        # Room for what a fast lockstep flight sends between two takes (:meth:`drain`).
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         self.sock.bind(("127.0.0.1", bind_port))
         self.codec = mav.Codec(src_system=sysid, src_component=compid, key=signing_key,
                                link_id=self.sock.getsockname()[1] & 0xFF)
@@ -219,6 +221,30 @@ class GroundClient:
         except OSError:  # ICMP: nobody at the vehicle's port yet
             time.sleep(min(timeout, 0.05))
             return []
+        return self._take(data)
+
+    def drain(self, period: float, most: int = 10000) -> int:
+        """Heartbeat when due, sleep ``period`` s, then take every datagram that came meanwhile
+        (at most ``most``): how many. For following a fast flight: the vehicle's datagrams
+        wait in the socket instead of waking this process one by one (on a machine whose
+        cores the lockstep pair keeps busy, each wake-up takes a core from the pair)."""
+        self._beat()
+        time.sleep(period)
+        self.sock.setblocking(False)
+        n = 0
+        while n < most:
+            try:
+                data, _ = self.sock.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:  # ICMP: nobody at the vehicle's port
+                break
+            self._take(data)
+            n += 1
+        return n
+
+    def _take(self, data: bytes) -> list:
+        """The messages of one datagram, after this client has taken note of them."""
         self.last_datagram = data
         msgs = self.codec.decode(data)
         for m in msgs:

@@ -38,6 +38,7 @@ the phase of its schedule. Not more: in lockstep every sample is work for both e
 running at tens of times real time (at 20 Hz a 60 s flight took about three times as long as at
 4 Hz on two busy cores). The vehicle paces streams on its own schedule; on the wall clock alone
 a flight at 60 times real time would get one sample per 5 simulated seconds."""
+FOLLOW_S = 0.02  # s of wall time between takes of the vehicle's datagrams in the flight
 
 
 def holdable_scale(vehicle: str) -> float:
@@ -173,7 +174,7 @@ def _follow(rig, g, duration: float, quiet: bool) -> float:
     t_fly = time.monotonic()
     try:
         while rig.sitl.poll() is None:
-            g.pump(0.2)
+            g.drain(FOLLOW_S)
             if progress is not None:
                 progress.update(min(g.sim_time, duration))
             if time.monotonic() - t_fly > SITL_MAX_WALL:
