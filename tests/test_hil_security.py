@@ -125,6 +125,42 @@ def test_a_port_in_use_is_refused_and_strangers_are_counted():
         link.close()
 
 
+def test_a_flood_while_the_link_opens_never_reaches_the_connected_socket():
+    """Between the bind and the connect of a link's socket any sender's datagram is queued on
+    it; the link drops what was queued (counting the strangers) before it is used, so that a
+    stranger flooding the port while a process starts is not read as the peer (a spoofed
+    "1000 s ahead" sensor datagram taken at the start held a whole lockstep flight)."""
+    port, peer_port = free_udp_ports(2)
+    stop = threading.Event()
+
+    def flood():
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        while not stop.is_set():
+            for _ in range(100):
+                s.sendto(b"stranger", ("127.0.0.1", port))
+        s.close()
+
+    attacker = threading.Thread(target=flood, daemon=True)
+    attacker.start()
+    read, counted = [], 0
+    try:
+        for _ in range(300):
+            link = PeerSocket(port, peer_port)
+            link.sock.setblocking(False)
+            try:
+                while True:
+                    read.append(link.sock.recvfrom(100)[1])
+            except BlockingIOError:
+                pass
+            counted += link.strangers
+            link.close()
+    finally:
+        stop.set()
+        attacker.join(5)
+    assert read == []  # nothing from anyone but the peer, ever
+    assert counted > 0  # and what came in that window was counted as strangers
+
+
 def _answered(sock, tu: int, codec, timeout: float = 0.5) -> bool:
     """Whether an answer for ``tu`` comes within ``timeout`` s (others are skipped)."""
     import time

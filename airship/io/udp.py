@@ -7,7 +7,9 @@ shares the port (SO_REUSEPORT: the kernel prefers the connected socket for the p
 datagrams and gives every other sender's to the unconnected one), so that strangers are
 counted, with what the kernel dropped for them when that socket's buffer was full
 (SO_RXQ_OVFL), and reported by :meth:`PeerSocket.drain`; elsewhere strangers are dropped by
-the kernel uncounted. A port already in use is refused as before (OSError), not shared.
+the kernel uncounted. What reached the socket between its bind and its connect, before the
+kernel filtered for the peer, is dropped at once (strangers' counted). A port already in use
+is refused as before (OSError), not shared.
 """
 
 from __future__ import annotations
@@ -52,6 +54,26 @@ class PeerSocket:
             w.bind((host, port))
             w.setblocking(False)
             self._watch = w
+        self._purge()
+
+    def _purge(self) -> None:
+        """Drop what was queued on the socket between its bind and its connect, when any
+        sender's datagrams reached it: strangers' are counted; the peer's own (it started
+        first) are dropped too, and it sends again, as it does for any lost datagram."""
+        self.sock.setblocking(False)
+        try:
+            for _ in range(DRAIN_MAX):
+                try:
+                    _, addr = self.sock.recvfrom(1)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    continue  # an ICMP error queued on the socket
+                if addr != self.peer:
+                    self.strangers += 1
+                    self.last_stranger = addr
+        finally:
+            self.sock.setblocking(True)
 
     def drain(self) -> int:
         """Count and drop the strangers' datagrams waiting; the number new since the last
