@@ -15,8 +15,8 @@ from airship.mission.items import item_at
 from airship.physics import frames
 from airship.physics import vehicle as V
 from autopilot.control.core import Measurement
-from autopilot.flight.vehicle import (ARMING_CHECK_MISSION, AUTO, CHECKS_DISABLED, HOLD, Say,
-                                      Severity, Vehicle)
+from autopilot.flight.vehicle import (ARMING_CHECK_MISSION, AUTO, CHECKS_DISABLED, HOLD,
+                                      SITL_LINK_DOWN, Say, Severity, Vehicle)
 from autopilot.link.gcs import GcsLink
 from gcs_tools.ground.client import GroundClient
 from link_serving import polled
@@ -83,6 +83,18 @@ def test_sensor_data_are_needed_with_every_check_off():
     # ARMING_CHECK says: no data, no arming, and no warning said.
     v = vehicle(0)
     assert v.arm() == (False, "PreArm: no sensor data from the SITL", ())
+
+
+@pytest.mark.parametrize("arming_check", [1, 0])
+def test_arming_is_refused_while_the_sitl_link_is_in_failsafe(arming_check):
+    v = vehicle(arming_check)
+    v.observe(cruising())
+    v.set_failsafe(True, "Failsafe: no data from the SITL")
+    assert v.arm() == (False, SITL_LINK_DOWN, ())
+    assert v.arm_check() == SITL_LINK_DOWN and not v.armed
+    v.set_failsafe(False, "SITL link back")
+    assert v.arm().ok and v.armed
+    assert v.arm_check() == ""
 
 
 @pytest.mark.parametrize("mask, refused", [

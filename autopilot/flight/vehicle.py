@@ -62,6 +62,9 @@ MISSION for AUTO's mission. The other bits name checks of what the airship does 
 (barometer, compass, RC, battery, ...): they are taken and check nothing."""
 CHECKS_DISABLED = "Warning: Arming Checks Disabled"
 """What arming says with ARMING_CHECK 0 (ArduPilot's ``AP_Arming::arm``)."""
+SITL_LINK_DOWN = "PreArm: no data from the SITL (failsafe)"
+"""Why arming is refused while the SITL link is in failsafe, whatever ARMING_CHECK says: the
+last sensor data are stale (ArduPilot refuses arming in a failsafe likewise)."""
 REFERENCES = ("mission", "helix")
 
 
@@ -148,12 +151,14 @@ class Vehicle:
         accepted (also when already armed: the pre-arm state ground stations show, SYS_STATUS's
         PREARM_CHECK bit, is "always healthy when armed").
 
-        Sensor data are checked always (ArduPilot's mandatory checks), the mission as
-        ARMING_CHECK says (:meth:`check_enabled`)."""
+        Sensor data, and a SITL link that is not in failsafe, are checked always (ArduPilot's
+        mandatory checks), the mission as ARMING_CHECK says (:meth:`check_enabled`)."""
         if self.armed:
             return ""
         if self.measurement is None:
             return "PreArm: no sensor data from the SITL"
+        if self.failsafe:  # the data there are stale: the SITL link is down
+            return SITL_LINK_DOWN
         if (self.check_enabled(ARMING_CHECK_MISSION) and self.mode == AUTO
                 and not self._auto_ready()):
             return "PreArm: AUTO needs a mission"
