@@ -81,4 +81,5 @@ def test_mavproxy_lists_sets_is_refused_arms_and_flies_auto(mavproxy):
     mp.send("arm throttle")
     mp.expect("Arming checks disabled")
     if not any("Warning: Arming Checks Disabled" in x for x in mp.seen):
-        mp.expect("Warning: Arming Checks Disabled", 5)
+        # MAVProxy prints what it read in order: behind a lockstep flight's streams, seconds late.
+        mp.expect("Warning: Arming Checks Disabled", 20)

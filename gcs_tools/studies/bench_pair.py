@@ -16,8 +16,9 @@
   starting ``airship autopilot`` to its first HEARTBEAT and to its first answer over the HIL
   link, and the same with numba's cache emptied (what a start that must compile costs).
 
-The pair and ``fly`` alternate (pair, fly, pair, fly) and their ratio is taken of the medians:
-the machine's speed drifts, so only figures of one run are compared.
+The pair and ``fly`` alternate (pair, fly, pair, fly, four rounds) and their ratio is taken of
+the medians: the machine's speed drifts (on the 2-core machine of BENCHMARKS.md a pair's speed
+ranges over 80-140x from one minute to the next), so only figures of one run are compared.
 """
 
 from __future__ import annotations
@@ -156,7 +157,7 @@ def fly_flight(workdir: Path, seconds: float) -> dict:
             "total_wall_s": total, "command": cmd}
 
 
-def user_paths_bench(seconds: float = 120.0, rounds: int = 2, workdir=None) -> dict:
+def user_paths_bench(seconds: float = 120.0, rounds: int = 4, workdir=None) -> dict:
     """The pair and ``fly`` alternately, ``rounds`` times each, beside the floor."""
     base = Path(tempfile.mkdtemp(prefix="airship-bench-") if workdir is None else workdir)
     out: dict = {"settings": {**PAIR, "seconds": seconds, "rounds": rounds}}
