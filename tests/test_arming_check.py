@@ -160,6 +160,24 @@ def test_over_mavlink_refused_then_armed_with_checks_off_and_a_warning(link):
     assert CHECKS_DISABLED in g.texts, g.texts
 
 
+def test_run_prearm_checks_says_what_fails_and_is_refused_while_armed(link):
+    """MAV_CMD_RUN_PREARM_CHECKS as ArduPilot answers it: ACCEPTED when disarmed whether or
+    not the checks pass (the failing one said as a CRITICAL STATUSTEXT), TEMPORARILY_REJECTED
+    while armed; it never arms."""
+    v, g = link
+    ack = g.command(d.MAV_CMD_RUN_PREARM_CHECKS)
+    assert ack.result == d.MAV_RESULT_ACCEPTED and not v.armed
+    text = g.wait("STATUSTEXT", lambda m: NO_MISSION in m.text, timeout=3.0)
+    assert text.severity == d.MAV_SEVERITY_CRITICAL
+    v.set_mode(HOLD)  # a mode with nothing to check: the checks pass, nothing is said
+    before = len(g.texts)
+    assert g.command(d.MAV_CMD_RUN_PREARM_CHECKS).result == d.MAV_RESULT_ACCEPTED
+    g.pump(0.3)
+    assert not any("PreArm" in t for t in g.texts[before:]) and not v.armed
+    assert g.arm().result == d.MAV_RESULT_ACCEPTED and v.armed
+    assert g.command(d.MAV_CMD_RUN_PREARM_CHECKS).result == d.MAV_RESULT_TEMPORARILY_REJECTED
+
+
 # ---------------------------------------------------------------------------------------------
 # MAVProxy's arm module: what makes it say "Arming checks disabled" when the vehicle arms.
 

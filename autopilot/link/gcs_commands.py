@@ -1,6 +1,7 @@
 """Commands of the ground link: COMMAND_LONG and COMMAND_INT, and SET_MODE.
 
-Each command is answered by a COMMAND_ACK to the sender: COMPONENT_ARM_DISARM, DO_SET_MODE
+Each command is answered by a COMMAND_ACK to the sender: COMPONENT_ARM_DISARM,
+RUN_PREARM_CHECKS (ArduPilot's: the failing check said to every station), DO_SET_MODE
 (and the SET_MODE message), DO_SET_STANDARD_MODE, REQUEST_MESSAGE (AVAILABLE_MODES by index,
 COMPONENT_METADATA and COMPONENT_INFORMATION), REQUEST_AUTOPILOT_CAPABILITIES,
 GET_HOME_POSITION (MAVProxy still asks), SET/GET_MESSAGE_INTERVAL, DO_SET_MISSION_CURRENT,
@@ -45,7 +46,7 @@ from __future__ import annotations
 import math
 
 from airship.io import mavlink as mav
-from autopilot.flight.vehicle import AUTO, HOLD
+from autopilot.flight.vehicle import AUTO, HOLD, Say, Severity
 from autopilot.link.gcs_messages import DEFAULT_STREAMS, OFFERED, flown_modes
 
 d = mav.dialect
@@ -127,6 +128,20 @@ class CommandProtocol:
             d.MAV_RESULT_TEMPORARILY_REJECTED if why.startswith("PreArm")
             else d.MAV_RESULT_DENIED)
         return result, why, said, ()
+
+    def _run_prearm_checks(self, msg):
+        """MAV_CMD_RUN_PREARM_CHECKS, as ArduPilot answers it (``handle_command_run_prearm_checks``
+        of ``GCS_Common.cpp``): TEMPORARILY_REJECTED while armed; else the checks run now and
+        a failing one is said to every station ("PreArm: ...", CRITICAL, as
+        ``AP_Arming::check_failed`` reports it), and the answer is ACCEPTED either way (the
+        command runs the checks; whether the vehicle would arm is what they say)."""
+        v = self.vehicle
+        if v.armed:
+            return (d.MAV_RESULT_TEMPORARILY_REJECTED,
+                    "RUN_PREARM_CHECKS: armed, the checks are for arming", (), ())
+        refusal = v.arm_check()
+        said = (Say(Severity.CRITICAL, refusal),) if refusal else ()
+        return d.MAV_RESULT_ACCEPTED, "", said, ()
 
     def _do_set_mode(self, msg):
         base = int(msg.param1) if math.isfinite(msg.param1) else 0
@@ -256,6 +271,7 @@ class CommandProtocol:
 
     _HANDLERS = {
         d.MAV_CMD_COMPONENT_ARM_DISARM: _arm_disarm,
+        d.MAV_CMD_RUN_PREARM_CHECKS: _run_prearm_checks,
         d.MAV_CMD_DO_SET_MODE: _do_set_mode,
         d.MAV_CMD_DO_SET_STANDARD_MODE: _standard_mode,
         d.MAV_CMD_REQUEST_MESSAGE: _request_message,
