@@ -378,7 +378,7 @@ def test_three_thousand_stations_do_not_slow_a_lockstep_flight(rig):
     BENCHMARKS.md, the strangers' sockets made before the flight; the vehicle's own work is
     about 10 us a stranger's datagram, 3 % of this 0.9 s flight). Asserted is the fault the
     station table exists against: without it 3,000 stations slowed a flight 3.6 times (a
-    ratio of 0.28); the two quiet flights of one run differ by up to 8 % and the flood
+    ratio of 0.28); the two quiet flights of one run differ by up to 11 % and the flood
     shares the two cores, so the bound is 0.5."""
     duration = 90.0
     quiet = _fly(rig, duration, attack=False)
