@@ -11,6 +11,7 @@ counted, the flight unchanged to the bit.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import socket
 import subprocess
@@ -131,12 +132,39 @@ class _Sitl:
             link.answers(self.codec_bytes(msg), tu)  # the link learns it was answered
         return msg
 
+    def first_answer(self, datagram: bytes, tu: int, timeout: float = 60.0):
+        """Send ``datagram`` (of time ``tu``) until the autopilot answers it: it is up."""
+        deadline = time.monotonic() + timeout
+        while True:
+            self.send(datagram)
+            msg = self.answer(tu, 0.3)
+            if msg is not None:
+                return msg
+            assert time.monotonic() < deadline, "the autopilot never answered"
+
     @staticmethod
     def codec_bytes(msg) -> bytes:
         return mav.Codec(1, 1).encode(msg)
 
     def close(self):
         self.sock.close()
+
+
+@contextlib.contextmanager
+def looping(ap: Autopilot, idle_timeout: float, closing=()):
+    """``ap.run(idle_timeout)`` on a thread; yields the dict its summary fills when it
+    returns. After: the loop stopped and joined, then each of ``closing`` closed, in order."""
+    result: dict = {}
+    runner = threading.Thread(target=lambda: result.update(ap.run(idle_timeout=idle_timeout)),
+                              daemon=True)
+    runner.start()
+    try:
+        yield result
+    finally:
+        ap.stop = True
+        runner.join(10)
+        for c in closing:
+            c.close()
 
 
 @pytest.fixture
@@ -149,19 +177,8 @@ def loop():
     gcs = GcsLink(v, gcs_port=texts.port)
     ap = Autopilot(v, gcs, hil_port, sitl_port)
     sitl = _Sitl(sitl_port, hil_port)
-    result: dict = {}
-    runner = threading.Thread(target=lambda: result.update(ap.run(idle_timeout=5.0)),
-                              daemon=True)
-    runner.start()
-    try:
+    with looping(ap, 5.0, closing=(sitl, ap, gcs, texts)) as result:
         yield sitl, ap, texts, v, result
-    finally:
-        ap.stop = True
-        runner.join(10)
-        sitl.close()
-        ap.close()
-        gcs.close()
-        texts.close()
 
 
 def _stopped(ap, result, timeout: float = 10.0) -> dict:
@@ -179,13 +196,7 @@ def test_datagrams_of_another_session_are_dropped_counted_and_said(loop):
     sitl, ap, texts, v, result = loop
     a = W.SensorLink(mav.Codec(1, SITL_COMP), V.PAPER_DT, session=W.new_session())
     first_a = a.datagram(_cruise(0.0), 0)
-    deadline = time.monotonic() + 60
-    while True:  # the autopilot is up: the session's first datagram answered
-        sitl.send(first_a)
-        msg = sitl.answer(0, 0.3)
-        if msg is not None:
-            break
-        assert time.monotonic() < deadline
+    msg = sitl.first_answer(first_a, 0)  # the autopilot is up: the session's first answered
     assert msg.controls[W.SESSION_CHANNEL] == a.session  # the session echoed
     a.answers(sitl.codec_bytes(msg), 0)
     for k in range(1, 21):

@@ -89,18 +89,25 @@ def test_saving_over_a_damaged_store_keeps_the_last_good_version(tmp_path):
     assert store.load(path, "params") == {"VEL_K3": 3.5}
 
 
+def lone_autopilot(state) -> tuple[subprocess.Popen, int]:
+    """An autopilot process alone on free ports (no SITL), its stores in ``state``, its output
+    piped: the process and the port its ground link listens on."""
+    sitl, hil, gcs, listen = free_udp_ports(4)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "autopilot", "--sitl-port", str(sitl), "--hil-port", str(hil),
+         "--gcs-port", str(gcs), "--gcs-listen-port", str(listen), "--telemetry", "off",
+         "--state-dir", str(state)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return proc, listen
+
+
 @pytest.fixture
 def autopilot(tmp_path):
     """``start(state_dir)`` -> (process, ground client): an autopilot alone on free ports."""
     procs, grounds = [], []
 
     def start(state):
-        sitl, hil, gcs, listen = free_udp_ports(4)
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "autopilot", "--sitl-port", str(sitl), "--hil-port", str(hil),
-             "--gcs-port", str(gcs), "--gcs-listen-port", str(listen), "--telemetry", "off",
-             "--state-dir", str(state)],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        proc, listen = lone_autopilot(state)
         procs.append(proc)
         g = GroundClient(port=listen)
         grounds.append(g)

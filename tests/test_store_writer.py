@@ -11,8 +11,6 @@ and to hold the writes back (a gate), so that a write on the caller would block 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -20,7 +18,8 @@ from pathlib import Path
 import pytest
 from link_serving import polled
 from mission_link import A, Link, acked, mission, same, upload
-from test_hil_session import SITL_COMP, _cruise, _Sitl, _Texts
+from test_hil_session import SITL_COMP, _cruise, _Sitl, _Texts, looping
+from test_input_hygiene import lone_autopilot
 
 from airship.io import hil_wire as W
 from airship.io import mavlink as mav
@@ -194,20 +193,9 @@ def test_a_failed_write_is_said_naming_the_file_and_the_flight_goes_on(tmp_path,
                    writer=writer)
     sitl = _Sitl(sitl_port, hil_port)
     g = GroundClient(port=gcs.sock.getsockname()[1], signing_key=None)
-    result: dict = {}
-    runner = threading.Thread(target=lambda: result.update(ap.run(idle_timeout=10.0)),
-                              daemon=True)
-    runner.start()
-    try:
+    with looping(ap, 10.0, closing=(sitl, ap, gcs, g, texts)) as result:
         a = W.SensorLink(mav.Codec(1, SITL_COMP), V.PAPER_DT, session=W.new_session())
-        first = a.datagram(_cruise(0.0), 0)
-        deadline = time.monotonic() + 60
-        while True:  # the loop is up: its first datagram answered
-            sitl.send(first)
-            msg = sitl.answer(0, 0.3)
-            if msg is not None:
-                break
-            assert time.monotonic() < deadline, "the loop never answered"
+        msg = sitl.first_answer(a.datagram(_cruise(0.0), 0), 0)  # the loop is up
         a.answers(sitl.codec_bytes(msg), 0)
         assert sitl.exchange(a, 0.01) is not None and v.armed
         assert g.param_set("VEL_K3", 2.5) == (2.5, "")  # in force, not kept
@@ -223,14 +211,6 @@ def test_a_failed_write_is_said_naming_the_file_and_the_flight_goes_on(tmp_path,
         assert sitl.exchange(a, 0.30) is not None and v.armed
         assert writer.flush()
         assert store.load(tmp_path / "flight.json", store.FLIGHT_FORMAT)["armed"]
-    finally:
-        ap.stop = True
-        runner.join(10)
-        sitl.close()
-        ap.close()
-        gcs.close()
-        g.close()
-        texts.close()
     assert result and result["armed"]
     assert writer.take_errors() == []  # each failure said once, by the loop
 
@@ -278,12 +258,7 @@ def test_a_clean_stop_right_after_the_answers_leaves_the_last_set_and_mission(tm
     """SIGTERM at once after the last PARAM_VALUE and MISSION_ACK: the process writes what it
     queued before it exits, so that its next start has the last set and the last mission."""
     state = tmp_path / "state"
-    sitl, hil, gcs_port, listen = free_udp_ports(4)
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "autopilot", "--sitl-port", str(sitl), "--hil-port", str(hil),
-         "--gcs-port", str(gcs_port), "--gcs-listen-port", str(listen), "--telemetry", "off",
-         "--state-dir", str(state)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc, listen = lone_autopilot(state)
     g = GroundClient(port=listen, signing_key=None)
     try:
         g.wait_heartbeat(60)
