@@ -129,6 +129,9 @@ def build_parser() -> argparse.ArgumentParser:
                                                open_high=True),
                     default=1.0, help="real-time mode's speed-up")
     ap.add_argument("--telemetry", choices=("on", "off"), default="on", help="Zenoh fan-out")
+    ap.add_argument("--telemetry-log", metavar="PATH", default=None,
+                    help="also write every telemetry sample to PATH, on board (JSON lines, the "
+                         "format of airship record; appended)")
     ap.add_argument("--zenoh-config", default=None, help="a Zenoh json5 config file")
     return ap
 
@@ -158,6 +161,8 @@ def _start_params(ap, args) -> dict:
 def main(argv=None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
+    if args.telemetry_log is not None and args.telemetry == "off":
+        ap.error("--telemetry-log needs --telemetry on")
     start = _start_params(ap, args)
     mode = None
     if args.mode is not None:
@@ -272,6 +277,8 @@ def _serve(args, vehicle: Vehicle, gcs: GcsLink, say, stop, *, hil_port: int,
         loop.close()
         if telemetry is not None:
             telemetry.close()
+    if telemetry is not None and telemetry.log is not None:
+        stats["telemetry_log"] = telemetry.log.stats()
     print(json.dumps({**stats, "sysid": sysid, "param_sets_refused": gcs.refused,
                       "gcs_messages_ignored": gcs.ignored, "signing": gcs.signing_stats(),
                       "gcs": gcs.link_stats()}))
@@ -443,13 +450,21 @@ def _mission_server(path: Path, vehicle: Vehicle, say, sysid: int, writer=None):
 
 def _telemetry(args, params: dict, sysid: int):
     from airship.io import zenoh_link
+    from airship.io.samplelog import open_log
     from autopilot.link.telemetry import Telemetry
 
     ep = zenoh_link.endpoints(args.instance)
-    session = zenoh_link.open_session(listen=[ep["autopilot"]], config_file=args.zenoh_config)
+    log = open_log(args.telemetry_log)
+    try:
+        session = zenoh_link.open_session(listen=[ep["autopilot"]],
+                                          config_file=args.zenoh_config)
+    except Exception:
+        if log is not None:
+            log.close()
+        raise
     fast = {name: params["SCHED_TELEM_HZ"] for name in Telemetry.TOPICS
             if name not in ("timing", "status")}
-    return Telemetry(sysid=sysid, session=session, rates=fast)
+    return Telemetry(sysid=sysid, session=session, rates=fast, log=log)
 
 
 if __name__ == "__main__":

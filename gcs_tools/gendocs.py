@@ -164,6 +164,12 @@ def telemetry_md() -> str:
         "`{\"key\": ..., \"rx\": wall time of reception (s since the epoch, within 20 ms), "
         "\"payload\": {...}}`; `gcs_tools.ground.record.load_record(OUT)` gives columns per topic "
         "(`state`, `sitl/wind`, ...) and field.",
+        "- Onboard logs (`airship autopilot --telemetry-log FILE`, `airship sitl "
+        "--telemetry-log FILE`, `airship.io.samplelog`): every sample the process publishes, "
+        "its payload byte for byte, in the record format with `rx` the wall time of the put; "
+        "appended, written at least once a wall second and at exit. Unlike a subscriber's "
+        "record it has no gaps and costs no network traffic; `airship fly` records its flight "
+        "this way.",
         "",
         "## Autopilot topics",
         "",

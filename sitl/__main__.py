@@ -78,6 +78,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "bytes; the autopilot's --hil-key-file must name the same key)")
     ap.add_argument("--telemetry", choices=("on", "off"), default="on",
                     help="truth over Zenoh")
+    ap.add_argument("--telemetry-log", metavar="PATH", default=None,
+                    help="also write every truth sample to PATH (JSON lines, the format of "
+                         "airship record; appended)")
     ap.add_argument("--zenoh-config", default=None, help="a Zenoh json5 config file")
     return ap
 
@@ -85,6 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
+    if args.telemetry_log is not None and args.telemetry == "off":
+        ap.error("--telemetry-log needs --telemetry on")
     try:
         sc = get_scenario(args.scenario, disturbance_scale=args.disturbance_scale,
                           turbulence_seed=args.seed)
@@ -113,6 +118,8 @@ def main(argv=None) -> int:
                         hil_key=hil_key)
     except OSError as exc:
         print(f"sitl: cannot bind UDP port {sitl_port}: {exc.strerror}", file=sys.stderr)
+        if truth is not None:
+            truth.close()
         return 2
 
     def _stop(signum, frame):
@@ -147,18 +154,27 @@ def main(argv=None) -> int:
     print(json.dumps({"steps": st.steps, "resends": st.resends, "stale": st.stale,
                       "wall_s": st.wall_s, "wait_armed_s": st.wait_s,
                       "speedup": flown / st.wall_s if st.wall_s > 0 else 0.0,
-                      "late_p99_ms": st.late_p99_ms, "link": st.link}))
+                      "late_p99_ms": st.late_p99_ms, "link": st.link,
+                      **({"telemetry_log": truth.log.stats()}
+                         if truth is not None and truth.log is not None else {})}))
     return 0
 
 
 def _truth(args):
     from airship.io import zenoh_link
+    from airship.io.samplelog import open_log
     from sitl.truth import SitlTruth
 
     ep = zenoh_link.endpoints(args.instance)
-    session = zenoh_link.open_session(listen=[ep["sitl"]], config_file=args.zenoh_config)
+    log = open_log(args.telemetry_log)
+    try:
+        session = zenoh_link.open_session(listen=[ep["sitl"]], config_file=args.zenoh_config)
+    except Exception:
+        if log is not None:
+            log.close()
+        raise
     sysid = mav.default_sysid(args.instance) if args.sysid is None else args.sysid
-    return SitlTruth(sysid=sysid, session=session)
+    return SitlTruth(sysid=sysid, session=session, log=log)
 
 
 if __name__ == "__main__":

@@ -2,7 +2,7 @@
 
 The same 600 s of Scenario I are flown once in process on the analytic helix of eq. (66); both
 mission forms must track it as well (RMS error after 60 s within 20 %), report the items
-reached in order, and record every telemetry topic at its rate.
+reached in order, and keep every telemetry sample of both processes on board.
 
 The scale is 0.0075, holdable with a margin, not the edge of authority (0.0127, `make demo`'s):
 there the joining is authority-limited (surfaces at their limits from 2 s to 100 s) and the
@@ -65,10 +65,13 @@ def test_the_uploaded_helix_flies_like_the_analytic_one(tmp_path, in_process, fo
     assert json.loads((tmp_path / "metrics.json").read_text())["mission_form"] == form
     assert m["two_process"]["exit_codes"] == {"sitl": 0, "autopilot": 0}
 
-    # A separate recorder process got every documented topic at its documented rate.
+    # The processes' onboard logs hold every documented topic at its documented rate, and
+    # every sample each published: no gap in any topic's numbers.
     rec = load_record(tmp_path / "telemetry.jsonl")
     for prefix, declared in (("", topics.AUTOPILOT), ("sitl/", topics.SITL)):
         for name, spec in declared.items():
+            seq = rec[prefix + name]["seq"]
+            assert list(seq) == list(range(len(seq))), prefix + name
             n = len(rec[prefix + name]["t"])
             want = spec.rate_hz * DURATION
             most = math.inf if spec.on_change else 1.05 * want + 5  # also sent on change

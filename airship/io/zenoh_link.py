@@ -310,6 +310,9 @@ class RatePublisher:
     preempt the two processes' loops), about a third of the pair's speed with one recorder
     attached. Express topics (``status``) go out at once, after what is waiting. Call
     :meth:`flush_due` when idle and :meth:`flush` to send everything now; :meth:`close` does.
+
+    ``log``: a :class:`~airship.io.samplelog.SampleLog` that gets every sample as it is put
+    (the onboard log), closed with the publisher.
     """
 
     FLUSH_S = 0.05  # s of wall time a sample may wait for its burst
@@ -320,8 +323,9 @@ class RatePublisher:
     ENDPOINT = "autopilot"
 
     def __init__(self, sysid: int = 1, session=None, rates: dict | None = None, *,
-                 instance: int = 0):
+                 instance: int = 0, log=None):
         self.sysid = _sysid(sysid)
+        self.log = log
         self.rates = {name: float(spec.rate_hz) for name, spec in self.TOPICS.items()}
         for name, hz in (rates or {}).items():
             if name not in self.TOPICS:
@@ -392,10 +396,16 @@ class RatePublisher:
         """:meth:`flush` when the oldest waiting sample has waited FLUSH_S."""
         if self._pending and time.monotonic() >= self._flush_at:
             self.flush()
+        if self.log is not None:
+            self.log.flush_due()
 
     def flush(self) -> None:
-        """Put every waiting sample, in order."""
+        """Put every waiting sample, in order (and log it)."""
         pending, self._pending, self._flush_at = self._pending, [], math.inf
+        if self.log is not None:
+            keys, add = self.keys, self.log.add
+            for name, data in pending:
+                add(keys[name], data)
         for name, data in pending:
             try:
                 self._pubs[name].put(data)
@@ -437,6 +447,8 @@ class RatePublisher:
                 pass
         if self._own:
             self.session.close()
+        if self.log is not None:
+            self.log.close()
 
     def __enter__(self):
         return self

@@ -50,6 +50,8 @@ class Telemetry(Z.RatePublisher):
         Rates in Hz of simulated time, by topic, replacing the defaults; 0 turns a topic off.
     instance : int
         Only used to open a session.
+    log : airship.io.samplelog.SampleLog, optional
+        The onboard log, which gets every sample as it is put.
 
     ``stats``: ``published`` (count per topic), ``due_calls``, ``cost_us_last``,
     ``cost_us_mean``, ``cost_us_max`` (wall cost of the calls that published, us), ``errors``
@@ -61,8 +63,8 @@ class Telemetry(Z.RatePublisher):
     ENDPOINT = "autopilot"
 
     def __init__(self, sysid: int = 1, session=None, rates: dict | None = None, *,
-                 instance: int = 0):
-        super().__init__(sysid, session, rates, instance=instance)
+                 instance: int = 0, log=None):
+        super().__init__(sysid, session, rates, instance=instance, log=log)
         self._status_prev = None
         self._status_on = self.rates["status"] > 0.0
         self._build = {"state": self._state, "tracking_error": self._tracking_error,

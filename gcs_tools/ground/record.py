@@ -167,13 +167,16 @@ def _align(t_ref: np.ndarray, cols: dict | None, field: str, width: int) -> np.n
 def flight_arrays(data: dict) -> dict:
     """A loaded record in the layout of ``gcs_tools.sim.Flight.arrays()``.
 
-    Rows are the samples of ``state``; the other topics are matched by simulated time (NaN
-    where a sample is missing); ``f_true`` and ``v_w`` come from the SITL truth when it was
-    recorded (NaN otherwise).
+    Rows are the samples of ``state`` from the first with a ``reference`` (the first control
+    tick: an onboard log also holds the measurements taken before it); the other topics are
+    matched by simulated time (NaN where a sample is missing); ``f_true`` and ``v_w`` come
+    from the SITL truth when it was recorded (NaN otherwise).
     """
     st = data.get("state") or {"t": np.zeros(0)}
     t = np.asarray(st["t"], dtype=float)
     ref, obs = data.get("reference"), data.get("observer")
+    if ref is not None and len(ref["t"]) and len(t):
+        t = t[t >= np.min(np.asarray(ref["t"], dtype=float)) - 1e-6]
     act = data.get("actuators")
     out = {"t": t, "p": _align(t, st, "p_n", 3), "p_r": _align(t, ref, "p_r", 3),
            "eta": _align(t, st, "euler", 3), "eta_d": _align(t, ref, "eta_d", 3),

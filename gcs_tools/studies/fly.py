@@ -1,14 +1,20 @@
 """``airship fly``: one flight of the paper's helix through SITL and autopilot processes.
 
-1. start the autopilot and the SITL (lockstep) on free ports, and a Zenoh recorder;
+1. start the autopilot and the SITL (lockstep) on free ports, each keeping its telemetry on
+   board (``--telemetry-log``, :mod:`airship.io.samplelog`) besides publishing it over Zenoh;
 2. over MAVLink, as a ground station would: set the controller's parameter set with
    PARAM_SET, upload the helix with the mission protocol, switch to AUTO and arm (the SITL
    holds the scenario's initial state until the vehicle arms, so t = 0 is the arming);
 3. follow the flight (progress on simulated time, :mod:`gcs_tools.progress`), keeping a MAVLink
    ``.tlog`` of the link both ways on the simulation's clock (:class:`GroundClient`'s
    :class:`~gcs_tools.ground.client.Tlog`), with ATTITUDE asked for at :data:`ATTITUDE_HZ`;
-4. stop the processes, and from the recorded telemetry write ``metrics.json`` (the fields of
-   ``airship compare``), the figures and ``report.md``.
+4. stop the processes, put their two logs together in ``telemetry.jsonl`` (the format of
+   ``airship record``) and from it write ``metrics.json`` (the fields of ``airship compare``),
+   the figures and ``report.md``.
+
+The record is the processes' onboard logs rather than a Zenoh subscriber's: it is complete
+(a subscriber of the DROP topics loses samples when it falls behind) and costs the flight no
+network traffic, which on two cores shared with a lockstep pair was a quarter of its speed.
 """
 
 from __future__ import annotations
@@ -16,8 +22,7 @@ from __future__ import annotations
 import json
 import math
 import os
-import signal
-import subprocess
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -76,13 +81,19 @@ def run_fly(scenario: str, controller: str, vehicle: str = "paper-dt", duration:
     mission_path = outdir / "helix.waypoints"
     missionfile.save_wpl(mission_path, items, home)
 
-    sitl_args = ["--speedup", repr(speedup)] if speedup else []
+    logs = {name: outdir / "processes" / f"{name}.telemetry.jsonl"
+            for name in ("autopilot", "sitl")}
+    for path in logs.values():
+        path.unlink(missing_ok=True)  # the logs are appended to
+    sitl_args = ["--telemetry-log", str(logs["sitl"])]
+    if speedup:
+        sitl_args += ["--speedup", repr(speedup)]
     if seed is not None:
         sitl_args += ["--seed", str(seed)]
     rig = SitlRig(outdir / "processes", scenario=scenario, disturbance_scale=disturbance_scale,
-                  vehicle=vehicle, duration=duration, telemetry=True, sitl_args=sitl_args)
+                  vehicle=vehicle, duration=duration, telemetry=True, sitl_args=sitl_args,
+                  autopilot_args=["--telemetry-log", str(logs["autopilot"])])
     record_path = outdir / "telemetry.jsonl"
-    recorder = None
     say = (lambda *a: None) if quiet else (lambda *a: print(*a, file=sys.stderr, flush=True))
     try:
         rig.start_autopilot()
@@ -95,12 +106,6 @@ def run_fly(scenario: str, controller: str, vehicle: str = "paper-dt", duration:
         wait_ready(g, 60)
         say(f"fly: vehicle up ({vehicle}, scenario {scenario}, s = {disturbance_scale:g})")
         _ask_attitude_rate(g, say)
-        with open(outdir / "processes" / "record.log", "wb") as log:
-            recorder = subprocess.Popen(
-                [sys.executable, "-m", "gcs_tools.cli", "record", str(record_path),
-                 "--instance", str(rig.instance), "--sysid", str(g.target_system)],
-                stdout=subprocess.DEVNULL, stderr=log)
-
         refused = [f"{n}: {why}" for n, v in values.items()
                    if (why := g.param_set(n, float(v))[1])]
         if refused:
@@ -113,7 +118,6 @@ def run_fly(scenario: str, controller: str, vehicle: str = "paper-dt", duration:
         ack = g.set_mode(AUTO)
         if ack.result != d.MAV_RESULT_ACCEPTED:
             raise RuntimeError(f"AUTO refused: {g.texts[-2:]}")
-        _wait_recording(record_path, recorder)  # the recorder hears the mode change first
         ack = g.arm()
         if ack.result != d.MAV_RESULT_ACCEPTED:
             raise RuntimeError(f"arming refused: {g.texts[-2:]}")
@@ -122,14 +126,9 @@ def run_fly(scenario: str, controller: str, vehicle: str = "paper-dt", duration:
         reached = list(g.reached)
     finally:
         codes = rig.stop()
-        if recorder is not None:
-            recorder.send_signal(signal.SIGTERM)
-            try:
-                recorder.wait(10)
-            except subprocess.TimeoutExpired:
-                recorder.kill()
         if rig.ground is not None:
             rig.ground.close_tlog()
+    _join_logs(record_path, [logs["autopilot"], logs["sitl"]])
     sitl_stats = last_json(rig.log_text("sitl"))
     ap_stats = last_json(rig.log_text("autopilot"))
     flight = RecordedFlight(record_path, controller=controller, scenario=scenario,
@@ -185,20 +184,15 @@ def _follow(rig, g, duration: float, quiet: bool) -> float:
     return time.monotonic() - t_fly
 
 
-def _wait_recording(path: Path, recorder: subprocess.Popen, timeout: float = 20.0) -> None:
-    """Until the recorder has written the vehicle's status (its Zenoh links are up), so that
-    the flight's first samples are not lost; RuntimeError if it never does."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if recorder.poll() is not None:
-            raise RuntimeError(f"the telemetry recorder exited ({recorder.returncode})")
-        try:
-            if b"/v1/status" in path.read_bytes():
-                return
-        except FileNotFoundError:
-            pass
-        time.sleep(0.1)
-    raise RuntimeError(f"the telemetry recorder heard nothing in {timeout:g} s")
+def _join_logs(out: Path, parts: list[Path]) -> None:
+    """The processes' onboard logs one after the other in ``out`` (the readers group samples
+    by topic, so their order across topics does not matter), the parts then removed."""
+    with open(out, "wb") as f:
+        for part in parts:
+            if part.exists():
+                with open(part, "rb") as src:
+                    shutil.copyfileobj(src, f, 1 << 20)
+                part.unlink()
 
 
 def _fmt(v, unit="", digits=3) -> str:
@@ -243,7 +237,8 @@ def _report(m: dict, figures: list[str], mission_name: str) -> str:
         f"| SITL resends / stale / malformed | {two['sitl'].get('resends', '-')} / "
         f"{two['sitl'].get('stale', '-')} / {two['sitl'].get('link', {}).get('bad', '-')} |",
         "",
-        "Files: `metrics.json`, `telemetry.jsonl` (Zenoh record, `airship record` format), "
+        "Files: `metrics.json`, `telemetry.jsonl` (the processes' onboard telemetry logs, `airship "
+        "record` format), "
         "`flight.tlog` (MAVLink both ways, on the simulation's clock: `airship log`), "
         "`processes/*.log`.",
         "",
