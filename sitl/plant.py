@@ -3,9 +3,9 @@
 
 :func:`derivatives` is the one pure right-hand side ``x_dot = f(t, x, act, ...)`` (no clock,
 no RNG, no I/O); :func:`rk4_step` integrates it with the actuators held over the step;
-:func:`actuator_step` applies position, rate and thrust limits (and the optional lag) to a
-command; :func:`simulate` flies a command sequence inside compiled code. :class:`Plant` is the
-thin object the SITL server and the in-process harness drive.
+:func:`~airship.physics.actuators.actuator_step` applies position, rate and thrust limits (and
+the optional lag) to a command; :func:`simulate` flies a command sequence inside compiled
+code. :class:`Plant` is the thin object the SITL server and the in-process harness drive.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from numba import njit
 
 from airship.physics import dynamics as D
 from airship.physics import frames
+from airship.physics.actuators import actuator_step
 from airship.physics import state as S
 from airship.physics import vehicle as V
 from airship.physics.vehicle import VehicleProfile
@@ -165,58 +166,6 @@ def rk4_step(t, x, act, dt, P, Minv, env, turb):
     out = np.empty(S.N_STATE)
     rk4_into(out, np.empty((5, S.N_STATE)), t, x, act, dt, P, Minv, env, turb)
     return out
-
-
-@njit(cache=True)
-def _clip(a, lo, hi):
-    return lo if a < lo else (hi if a > hi else a)
-
-
-@njit(cache=True)
-def actuator_step(act, cmd, dt, P):
-    """Actuator positions after ``dt`` under command ``cmd`` (both physical, ``A_*``).
-
-    Thrusts and tilt follow their command inside the profile's box limits (without
-    differential thrust both propellers get the mean of the two commands), through the
-    profile's lag and rate limit where it has them (:func:`_follow`); surfaces go through the
-    optional first-order lag, then the rate limit, then the position limit. A non-finite
-    command component holds that actuator where it is.
-    """
-    out = np.empty(D.N_ACT)
-    c = np.empty(D.N_ACT)
-    for i in range(D.N_ACT):
-        c[i] = cmd[i] if math.isfinite(cmd[i]) else act[i]
-    if P[V.I_DIFF_THRUST] == 0.0:
-        c[D.A_TP] = c[D.A_TS] = 0.5 * (c[D.A_TP] + c[D.A_TS])
-    t_lo, t_hi, t_tau, t_rate = (P[V.I_THRUST_MIN], P[V.I_THRUST_MAX], P[V.I_THRUST_TAU],
-                                 P[V.I_THRUST_RATE])
-    out[D.A_TP] = _follow(act[D.A_TP], c[D.A_TP], t_lo, t_hi, t_tau, t_rate, dt)
-    out[D.A_TS] = _follow(act[D.A_TS], c[D.A_TS], t_lo, t_hi, t_tau, t_rate, dt)
-    m = P[V.I_TILT_MAX]
-    out[D.A_MU] = _follow(act[D.A_MU], c[D.A_MU], -m, m, P[V.I_TILT_TAU], P[V.I_TILT_RATE], dt)
-    lim, rate, tau = P[V.I_SURF_MAX], P[V.I_SURF_RATE] * dt, P[V.I_SURF_TAU]
-    gain = 1.0 - math.exp(-dt / tau) if tau > 0.0 else 1.0
-    for i in range(D.A_EL, D.N_ACT):
-        target = _clip(c[i], -lim, lim)
-        step = _clip(gain * (target - act[i]), -rate, rate)
-        out[i] = _clip(act[i] + step, -lim, lim)
-    return out
-
-
-@njit(cache=True)
-def _follow(pos, cmd, lo, hi, tau, rate, dt):
-    """A propeller's thrust or the tilt after ``dt``: the command inside [lo, hi], through a
-    first-order lag ``tau`` (s) and a rate limit ``rate`` (per s) where they are positive; at
-    once where both are 0."""
-    target = _clip(cmd, lo, hi)
-    if tau <= 0.0 and rate <= 0.0:
-        return target
-    step = target - pos
-    if tau > 0.0:
-        step *= 1.0 - math.exp(-dt / tau)
-    if rate > 0.0:
-        step = _clip(step, -rate * dt, rate * dt)
-    return _clip(pos + step, lo, hi)
 
 
 @njit(cache=True)

@@ -244,3 +244,23 @@ def test_floating_bank_holds_scenario_one_where_the_level_bank_cannot():
         "CTRL_AW": 1, "ALLOC_W_L": 1e7, "GUID_BANK_FREE": 1}))
     assert floating["lost_control_at_s"] is None and floating["steady_rms_error_m"] < 2.0
     assert level["steady_rms_error_m"] > 100.0
+
+
+def test_on_lagged_actuators_the_observer_takes_the_positions_the_plant_applies():
+    """Profile paper-dt-act: the observer's G U is of the positions the commands move the
+    actuators to (the plant's model run on the commands), not of the commands. Taken of the
+    commands, its error against the lumped truth was 4 times the truth's RMS on surge, and
+    the lag's force error made the propellers reverse 25 times a minute in Scenario III."""
+    from airship.physics import actuators
+    from gcs_tools.sim import fly
+    from gcs_tools.studies.metrics import metrics
+
+    prof = V.get_profile("paper-dt-act")
+    assert actuators.has_dynamics(V.pack(prof))
+    assert not actuators.has_dynamics(V.pack(V.PAPER_DT))
+    f = fly("do-bsmc2", get_scenario("I", disturbance_scale=0.0127), prof, duration=300.0,
+            params={"CTRL_AW": 1, "GUID_JOIN": 1, "GUID_JOIN_ACC": 0.1})
+    m = metrics(f)
+    err, truth = np.array(m["observer_lumped_rms"]), np.array(m["lumped_rms"])
+    actuated = [0, 2, 3, 4, 5]  # u, w, p, q, r: the axes the actuators act on
+    assert (err[actuated] < 0.1 * truth[actuated]).all(), (err, truth)

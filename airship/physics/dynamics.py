@@ -5,8 +5,8 @@ Every term is a pure compiled function of the state and the packed profile ``P``
 :mod:`airship.physics.vehicle`), returning a tuple of generalised force components in body axes
 at the CV: ``(X, Y, Z, L, M, N)`` in N and N m (``f_wind`` returns forces only; n_w = 0). The plant
 (``sitl``) and the controller's nominal model (``autopilot``) both build on these; what makes
-the plant differ from the model (uncertainty, wind, disturbance, actuator dynamics) lives in
-``sitl`` only.
+the plant differ from the model (uncertainty, wind, disturbance) lives in ``sitl`` only; the
+actuators' dynamics, part of the vehicle's configuration, are :mod:`airship.physics.actuators`.
 
 Actuator vector ``act`` (physical inputs, docs/spec/dynamics.md §4), indices ``A_*``:
 ``[T_p, T_s, mu, d_eL, d_eR, d_rU, d_rB]`` in N, N, rad, rad, rad, rad, rad.

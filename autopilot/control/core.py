@@ -15,8 +15,8 @@ blocks in order, each a compiled function with named inputs:
    (:func:`force_demand`, docs/spec/control.md §13);
 7. allocation on [X, Z, L, M, N] over the physical actuators
    (:mod:`autopilot.control.allocation`) -> the command;
-8. the force the command gives, G U for the observer's next correction
-   (:func:`observers.ndo_record`).
+8. the force the command gives; G U for the observer's next correction, of the positions it
+   moves lagging actuators to (:func:`observers.ndo_record`, :mod:`airship.physics.actuators`).
 
 Gains and states are structured records (:data:`CORE`, one field per block), set from the
 parameter table by :meth:`AutopilotCore.set_params`; the measurement is the sensor sample of
@@ -32,8 +32,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from airship.physics import actuators, frames
 from airship.physics import dynamics as D
-from airship.physics import frames
 from airship.physics import state as S
 from airship.physics import vehicle as V
 from airship.physics.state import Measurement
@@ -64,6 +64,7 @@ CORE = np.dtype([
     ("alloc_gains", problem.GAINS), ("alloc", problem.STATE),
     ("started", np.bool_), ("t_prev", np.float64),   # the last tick's time, s
     ("act", np.float64, D.N_ACT),                    # the last command
+    ("act_est", np.float64, D.N_ACT),                # positions under it, lagged profiles
     ("short", np.float64, 6),                        # the last shortfall (see shortfall)
     ("clipped", np.float64, 6),                      # the last cut of the command limits
 ])
@@ -96,12 +97,10 @@ allocation did not deliver, per axis (N, N m; 0 within SHORT_TOLERANCE of the ty
 SHORT_TOLERANCE = 1e-3
 """A shortfall below this fraction of the axis's typical demand (ALLOC_W_*) counts as none."""
 LOG = _layout(LOG_FIELDS)
-L_T, L_P_R, L_ETA, L_ETA_D = LOG["t"], LOG["p_r"], LOG["eta"], LOG["eta_d"]
-L_P_PATH = LOG["p_path"]
+L_T, L_P_R, L_P_PATH, L_ETA, L_ETA_D = (LOG[k] for k in ("t", "p_r", "p_path", "eta", "eta_d"))
 L_F_HAT, L_D_HAT, L_V_W_HAT = LOG["f_hat"], LOG["d_hat"], LOG["v_w_hat"]
 L_DEMAND, L_ACHIEVED, L_G_U = LOG["demand"], LOG["achieved"], LOG["g_u"]
-L_SATURATED, L_CMD = LOG["saturated"], LOG["cmd"]
-L_SHORT, L_CLIPPED = LOG["short"], LOG["clipped"]
+L_SATURATED, L_CMD, L_SHORT, L_CLIPPED = (LOG[k] for k in ("saturated", "cmd", "short", "clipped"))
 L_B, L_V, L_LO, L_HI, L_U_P = LOG["B"], LOG["v"], LOG["lo"], LOG["hi"], LOG["u_p"]
 L_U, L_ACTIVE, L_ITERATIONS, L_CONVERGED, L_BAD = (LOG["u"], LOG["active"], LOG["iterations"],
                                                   LOG["converged"], LOG["bad_value"])
@@ -239,16 +238,19 @@ def _log_signals(out, t, eta, g, p_r, f_hat, d_hat, v_w, demand):
 
 
 @njit(cache=True)
-def _achieved(out, c, qbar, P, Minv):
-    """The force the command gives (into the log) and its G U for the observer."""
+def _achieved(out, c, qbar, dt, P, Minv):
+    """The force the command gives (into the log); G U for the observer: of the command, or
+    where the actuators lag (``actuators.has_dynamics``) of the positions it moves them to."""
     cmd = out[L_CMD]
     c.act[:] = cmd
     fc = D.f_control(cmd, qbar, P)
     achieved = out[L_ACHIEVED]
     for i in range(6):
         achieved[i] = fc[i]
-    g_u = _times(Minv, fc)
-    out[L_G_U] = g_u
+    if actuators.has_dynamics(P):  # the plant's own actuator model, on the commands
+        c.act_est[:] = actuators.actuator_step(c.act_est, cmd, dt, P)
+        fc = D.f_control(c.act_est, qbar, P)
+    out[L_G_U] = g_u = _times(Minv, fc)
     observers.ndo_record(c.ndo, g_u)
 
 
@@ -290,7 +292,7 @@ def tick(core, meas, ref, P, M, Minv, log):
     qbar = 0.5 * P[V.I_RHO] * meas[S.S_AIRSPEED]**2
     if not allocate(c.alloc_gains, c.alloc, c.act, demand, qbar, dt, P, log):
         return False
-    _achieved(log, c, qbar, P, Minv)
+    _achieved(log, c, qbar, dt, P, Minv)
     shortfall(c.limits, demand, log[L_ACHIEVED], c.short)
     log[L_SHORT] = c.short
     return True
@@ -463,10 +465,8 @@ class AutopilotCore:
         """The attitude law flown (a name of ``params.table.CONTROLLERS``)."""
         return attitude.law_name(self._core[0]["att_gains"])
 
-    @property
-    def act(self) -> np.ndarray:
-        """The last command (7,), zero before the first tick."""
-        return self._core[0]["act"].copy()
+    act = property(lambda self: self._core[0]["act"].copy(),
+                   doc="The last command (7,), zero before the first tick.")
 
     @property
     def estimates(self) -> Estimates:
