@@ -28,8 +28,11 @@ install: $(TEST_STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/airship demo --out out/demo
 
+# Two phases: the tests on one worker per core (pytest-xdist), then, alone on the machine,
+# those that measure pace, jitter or a speed ratio (marker serial).
 test: $(TEST_STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto -m "not serial"
+	$(PY) -m pytest -q -m serial
 
 bench: $(STAMP)
 	$(VENV)/bin/airship bench

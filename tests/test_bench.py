@@ -49,6 +49,7 @@ def test_setup_sets_every_parameter_and_the_39_item_mission(tmp_path):
     assert 0.0 < out["parameters_s"] < out["total_s"]
 
 
+@pytest.mark.serial
 def test_the_campaign_section_measures_a_real_cluster():
     from gcs_tools.studies.bench_campaign import throughput, worker_memory
 

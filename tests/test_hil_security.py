@@ -130,21 +130,22 @@ def test_a_flood_while_the_link_opens_never_reaches_the_connected_socket():
     it; the link drops what was queued (counting the strangers) before it is used, so that a
     stranger flooding the port while a process starts is not read as the peer (a spoofed
     "1000 s ahead" sensor datagram taken at the start held a whole lockstep flight)."""
+    import subprocess
+    import sys
+    import time
+
     port, peer_port = free_udp_ports(2)
-    stop = threading.Event()
-
-    def flood():
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        while not stop.is_set():
-            for _ in range(100):
-                s.sendto(b"stranger", ("127.0.0.1", port))
-        s.close()
-
-    attacker = threading.Thread(target=flood, daemon=True)
-    attacker.start()
-    read, counted = [], 0
+    # Another process, so that the flood does not wait for this one's GIL to hit the window.
+    attacker = subprocess.Popen([sys.executable, "-c", (
+        "import socket\ns = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)\n"
+        f"while True:\n    s.sendto(b'stranger', ('127.0.0.1', {port}))\n")])
+    read, counted, opened = [], 0, 0
+    end = time.monotonic() + 30.0
     try:
-        for _ in range(300):
+        # Open the link until the window between bind and connect has been hit a few times
+        # (a busy machine gives it fewer chances), at least 300 times.
+        while opened < 300 or (counted < 5 and time.monotonic() < end):
+            opened += 1
             link = PeerSocket(port, peer_port)
             link.sock.setblocking(False)
             try:
@@ -155,8 +156,8 @@ def test_a_flood_while_the_link_opens_never_reaches_the_connected_socket():
             counted += link.strangers
             link.close()
     finally:
-        stop.set()
-        attacker.join(5)
+        attacker.kill()
+        attacker.wait(5)
     assert read == []  # nothing from anyone but the peer, ever
     assert counted > 0  # and what came in that window was counted as strangers
 

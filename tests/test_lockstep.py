@@ -75,6 +75,7 @@ def test_two_processes_fly_the_harness_flight_to_the_bit(tmp_path, scenario, sca
 
 
 @pytest.mark.slow
+@pytest.mark.serial
 def test_lockstep_flies_the_same_at_any_pace(tmp_path):
     fast, fast_stats, _ = fly_two_processes(tmp_path / "fast", "I", 0.0127, 20.0)
     slow, slow_stats, _ = fly_two_processes(tmp_path / "slow", "I", 0.0127, 20.0,

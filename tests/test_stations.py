@@ -372,6 +372,7 @@ def test_streams_follow_simulated_time_in_lockstep(rig):
     assert len(beats) < 3 * (wall + 8), len(beats)  # about 1 Hz of wall time, no flood
 
 
+@pytest.mark.serial
 def test_three_thousand_stations_do_not_slow_a_lockstep_flight(rig):
     """The flood costs the flight little: the target is 0.9 of the quiet flights' speed (the
     ratio is printed: 0.90 and 0.71 in two runs of the suite on the 2-core machine of
@@ -400,6 +401,7 @@ def test_three_thousand_stations_do_not_slow_a_lockstep_flight(rig):
 
 
 @pytest.mark.slow
+@pytest.mark.serial
 def test_three_thousand_stations_keep_real_time_jitter_low(rig):
     f = _fly(rig, 8.0, attack=True, realtime=True)
     ap = f["ap"]

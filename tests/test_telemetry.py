@@ -167,6 +167,7 @@ def _loop(tel, seconds, hz=100.0):
             "late_p99_ms": float(np.percentile(late, 99) * 1e3), "due_calls": len(due)}
 
 
+@pytest.mark.serial
 def test_five_subscriber_processes_do_not_degrade_the_loop():
     ep = Z.endpoints(38)["autopilot"]
     session = Z.open_session(listen=[ep])
