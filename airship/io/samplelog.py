@@ -23,7 +23,7 @@ import time
 
 
 class SampleLog:
-    """JSON lines of published samples, appended to ``path`` (created with mode 0644)."""
+    """JSON lines of published samples, appended to ``path``."""
 
     FLUSH_S = 1.0  # s of wall time between writes of the buffer to the file
     BUFFER = 1 << 20
@@ -71,19 +71,21 @@ class SampleLog:
             return
         self.flush()
         f, self._f = self._f, None
-        if f is not None:
-            try:
-                f.close()
-            except OSError as exc:
-                self.error = self.error or f"{self.path}: {exc.strerror or exc}"
+        if f is None:  # the flush failed and closed it
+            return
+        try:
+            f.close()
+        except OSError as exc:
+            self._fail(exc)
 
     def _fail(self, exc: Exception) -> None:
         self.error = f"{self.path}: {getattr(exc, 'strerror', None) or exc}"
         f, self._f = self._f, None
-        try:
-            f.close()
-        except OSError:
-            pass
+        if f is not None:
+            try:
+                f.close()
+            except (OSError, ValueError):
+                pass
 
     def stats(self) -> dict:
         return {"path": self.path, "lines": self.lines, "error": self.error}

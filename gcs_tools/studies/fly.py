@@ -14,7 +14,8 @@
 
 The record is the processes' onboard logs rather than a Zenoh subscriber's: it is complete
 (a subscriber of the DROP topics loses samples when it falls behind) and costs the flight no
-network traffic, which on two cores shared with a lockstep pair was a quarter of its speed.
+network traffic, which on two cores shared with a lockstep pair cost it up to a quarter of
+its speed (BENCHMARKS.md).
 """
 
 from __future__ import annotations
@@ -131,6 +132,10 @@ def run_fly(scenario: str, controller: str, vehicle: str = "paper-dt", duration:
     _join_logs(record_path, [logs["autopilot"], logs["sitl"]])
     sitl_stats = last_json(rig.log_text("sitl"))
     ap_stats = last_json(rig.log_text("autopilot"))
+    for name, stats in (("autopilot", ap_stats), ("sitl", sitl_stats)):
+        if err := stats.get("telemetry_log", {}).get("error"):
+            print(f"fly: the {name}'s telemetry log stopped: {err}; the record ends there",
+                  file=sys.stderr, flush=True)
     flight = RecordedFlight(record_path, controller=controller, scenario=scenario,
                             profile=vehicle, disturbance_scale=disturbance_scale)
     flight.wall_s = wall_fly
@@ -237,10 +242,9 @@ def _report(m: dict, figures: list[str], mission_name: str) -> str:
         f"| SITL resends / stale / malformed | {two['sitl'].get('resends', '-')} / "
         f"{two['sitl'].get('stale', '-')} / {two['sitl'].get('link', {}).get('bad', '-')} |",
         "",
-        "Files: `metrics.json`, `telemetry.jsonl` (the processes' onboard telemetry logs, `airship "
-        "record` format), "
-        "`flight.tlog` (MAVLink both ways, on the simulation's clock: `airship log`), "
-        "`processes/*.log`.",
+        "Files: `metrics.json`, `telemetry.jsonl` (the two processes' onboard telemetry logs, "
+        "`airship record` format), `flight.tlog` (MAVLink both ways, on the simulation's "
+        "clock: `airship log`), `processes/*.log`.",
         "",
     ]
     lines += [f"![]({os.path.join('figures', f)})" for f in figures]
