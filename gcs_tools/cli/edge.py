@@ -23,8 +23,8 @@ def add_parser(sub) -> None:
     p.add_argument("--controllers", nargs="+", default=None, metavar="NAME",
                    help="ready parameter sets (default: all eight)")
     p.add_argument("--settings", nargs="+", default=None, metavar="NAME",
-                   help="settings to fly: paper, bounded, joined, actuated, floating "
-                        "(default: all five)")
+                   help="settings to fly: paper, bounded, joined, actuated, layered, "
+                        "floating (default: all six)")
     p.add_argument("--fresh", action="store_true",
                    help="fly every flight again instead of reusing those of OUT/edge.json")
     p.add_argument("--results-md", default=None, metavar="FILE",

@@ -10,6 +10,9 @@ Each study flies the eight controllers in process (:func:`gcs_tools.sim.fly`) un
 - ``joined``: anti-windup and a joining path onto the helix (GUID_JOIN 1, guidance §7.10);
 - ``actuated``: ``joined`` on the assumed propeller and tilt dynamics (profile
   ``paper-dt-act``, dynamics §5.1);
+- ``layered``: ``actuated`` with the sliding laws' boundary layer widened from 0.05 to
+  0.2 rad/s (ATT_BLAYER, control §11.7): inside the layer the switching term is a gain of
+  zeta / layer, 20 /s as the defaults have it, beyond what propellers lagging by 0.3 s follow;
 - ``floating``: anti-windup, the bank floating on the pendulum (GUID_BANK_FREE 1, guidance
   §7.11) and the roll put after the other channels in the allocation (ALLOC_W_L 1e7, ten times
   the typical roll demand of the defaults: allocation §9.4).
@@ -58,6 +61,8 @@ SETTINGS = {
     "bounded": ("paper-dt", {"CTRL_AW": 1}),
     "joined": ("paper-dt", {"CTRL_AW": 1, "GUID_JOIN": 1, "GUID_JOIN_ACC": 0.1}),
     "actuated": ("paper-dt-act", {"CTRL_AW": 1, "GUID_JOIN": 1, "GUID_JOIN_ACC": 0.1}),
+    "layered": ("paper-dt-act", {"CTRL_AW": 1, "GUID_JOIN": 1, "GUID_JOIN_ACC": 0.1,
+                                 "ATT_BLAYER": 0.2}),
     "floating": ("paper-dt", {"CTRL_AW": 1, "GUID_BANK_FREE": 1, "ALLOC_W_L": 1e7}),
 }
 SPREAD_SETTINGS = ("paper", "bounded", "joined", "floating")
