@@ -161,7 +161,8 @@ TABLE: tuple[Param, ...] = (
     _p("MIS_HOLD_RADIUS", float, "m", 100.0, 20000.0, 955.0,
        "HOLD and the end of a mission keep station on a circle of this radius"),
     _p("MIS_JOIN_DIST", float, "m", 0.0, 10000.0, 200.0,
-       "first item this close at AUTO: the reference starts on it (no approach leg)"),
+       "first item (a loiter's circle) this close at AUTO: the reference starts on it (no "
+       "approach leg)"),
     # Arming: ArduPilot's ARMING_CHECK (docs/ground-stations.md, "Arming checks").
     _p("ARMING_CHECK", int, "", 0, 2**25 - 1, 1,
        "pre-arm checks, ArduPilot's bitmask (bits 0-24, MAVProxy's `arm check`): 1 all, 0 "

@@ -447,3 +447,28 @@ def test_random_missions_are_smooth_and_bounded():
         check_smooth(ref, speed=max(20.0, 0.0 if v0 is None else math.hypot(v0[0], v0[1])),
                      dt=0.25)
         assert len(ref.passages) == sum(it.is_nav for it in items)
+
+
+@pytest.mark.parametrize("off", [-47.0, 0.0, 60.0])  # m off the circle, inward negative
+def test_a_reference_resumed_near_a_loiters_circle_starts_on_it_at_the_mission_speed(off):
+    """AUTO resumed at a loiter item with the airship near its circle (an autopilot restarted
+    just after the helix began): the reference starts on the circle at the mission speed. It
+    used to plan a 47 m leg to the circle from just inside it, stop at the corner and take
+    400 s to regain the speed, 5 km ahead of the airship by the end of the flight."""
+    from airship.mission import wpl
+    from autopilot.control import modes
+    from params import table
+
+    p = table.validated({})
+    items = wpl.helix_mission(Home(), form="loiter", turns=3)
+    loiter = items[2]
+    assert loiter.command == msn.NAV_LOITER_TURNS
+    centre = loiter.ned(modes.home_of(p))
+    r = abs(loiter.param3)
+    p0 = np.array([centre[0], centre[1] - (r + off), -20000.0])
+    ref = modes.auto_reference(p, items, 2, 5.5, p0, np.array([20.0, 0.0, 0.0]))
+    for t in (5.5, 20.0, 50.0, 100.0, 300.0):
+        pos, vel, _ = ref.sample(t)
+        assert np.linalg.norm(vel) > 0.95 * p["MIS_SPEED"], (t, vel)
+        assert abs(np.linalg.norm(pos[:2] - centre[:2]) - r) < 1.0, (t, pos)
+    assert np.linalg.norm(ref.sample(5.5)[0] - p0) <= abs(off) + 1.0

@@ -67,6 +67,18 @@ def hold_reference(params: dict, t: float, p_n, v_n, yaw: float) -> MissionRefer
     return _reference(params, [orbit], t, p_n, v_n)
 
 
+def _on_circle(item: msn.MissionItem, centre, p0, within: float):
+    """For a loiter item whose circle passes within ``within`` (m, horizontally) of ``p0``,
+    the point of the circle nearest ``p0`` at ``p0``'s altitude; else None."""
+    if item.command != msn.NAV_LOITER_TURNS:
+        return None
+    off = np.asarray(p0[:2], dtype=float) - centre[:2]
+    d, r = float(np.linalg.norm(off)), abs(float(item.param3))
+    if not (d > 0.0 and abs(d - r) < within):
+        return None
+    return np.array([centre[0] + off[0] * r / d, centre[1] + off[1] * r / d, float(p0[2])])
+
+
 def auto_reference(params: dict, mission: list[msn.MissionItem], current: int, t: float, p_n,
                    v_n) -> MissionReference | None:
     """AUTO: the mission from item ``current`` on, flown from the present position ``p_n``
@@ -78,12 +90,15 @@ def auto_reference(params: dict, mission: list[msn.MissionItem], current: int, t
     if not nav:  # cleared, or current past the last position item
         return None
     first = nav[0]
-    if np.linalg.norm(first.ned(home) - p0) < params["MIS_JOIN_DIST"]:
-        # Close to the first item: the reference starts on it at the mission speed and the
-        # vehicle joins it, as the paper's helix starts 64 m from the airship at V_h; an
-        # approach leg that short would force the reference through a corner far slower than
-        # the hull can fly.
-        p0 = first.ned(home)
+    target = first.ned(home)
+    near = _on_circle(first, target, p0, params["MIS_JOIN_DIST"])
+    if near is not None or np.linalg.norm(target - p0) < params["MIS_JOIN_DIST"]:
+        # Close to the first item (for a loiter, to its circle): the reference starts on it
+        # at the mission speed and the vehicle joins it, as the paper's helix starts 64 m
+        # from the airship at V_h; an approach leg that short would force the reference
+        # through a corner far slower than the hull can fly (resumed just inside a loiter's
+        # circle, it stopped and took 400 s to regain the speed the airship flew on at).
+        p0 = target if near is None else near
         v_n = np.array([params["MIS_SPEED"], 0.0, 0.0])  # only its magnitude is used
     return _reference(params, list(mission) + [end_orbit(params, nav, p0)], t, p0, v_n,
                       start_seq=current)
