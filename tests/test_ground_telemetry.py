@@ -57,6 +57,11 @@ def test_record_process_gets_every_topic_at_its_rate_and_loads_back(tmp_path):
             pace(t, t0, speed)
             if k < n:
                 plant.step(np.zeros(7))
+        # The last burst waits for the next publish (or FLUSH_S at an idle call, as the
+        # autopilot's loop makes): send it before the recorder is stopped, as a process's
+        # close does. On a busy machine up to three samples of the 8 s were still waiting.
+        tel.flush()
+        truth.flush()
         time.sleep(0.5)
     finally:
         rec.send_signal(signal.SIGTERM)
