@@ -450,18 +450,10 @@ def _mission_server(path: Path, vehicle: Vehicle, say, sysid: int, writer=None):
 
 def _telemetry(args, params: dict, sysid: int):
     from airship.io import zenoh_link
-    from airship.io.samplelog import open_log
     from autopilot.link.telemetry import Telemetry
 
-    ep = zenoh_link.endpoints(args.instance)
-    log = open_log(args.telemetry_log)
-    try:
-        session = zenoh_link.open_session(listen=[ep["autopilot"]],
-                                          config_file=args.zenoh_config)
-    except Exception:
-        if log is not None:
-            log.close()
-        raise
+    session, log = zenoh_link.publisher_session(zenoh_link.endpoints(args.instance)["autopilot"],
+                                                args.zenoh_config, args.telemetry_log)
     fast = {name: params["SCHED_TELEM_HZ"] for name in Telemetry.TOPICS
             if name not in ("timing", "status")}
     return Telemetry(sysid=sysid, session=session, rates=fast, log=log)

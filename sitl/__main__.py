@@ -162,17 +162,10 @@ def main(argv=None) -> int:
 
 def _truth(args):
     from airship.io import zenoh_link
-    from airship.io.samplelog import open_log
     from sitl.truth import SitlTruth
 
-    ep = zenoh_link.endpoints(args.instance)
-    log = open_log(args.telemetry_log)
-    try:
-        session = zenoh_link.open_session(listen=[ep["sitl"]], config_file=args.zenoh_config)
-    except Exception:
-        if log is not None:
-            log.close()
-        raise
+    session, log = zenoh_link.publisher_session(zenoh_link.endpoints(args.instance)["sitl"],
+                                                args.zenoh_config, args.telemetry_log)
     sysid = mav.default_sysid(args.instance) if args.sysid is None else args.sysid
     return SitlTruth(sysid=sysid, session=session, log=log)
 

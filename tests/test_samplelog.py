@@ -5,8 +5,6 @@ never stops the flight; the command lines refuse a log they cannot keep."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 from airship.io import zenoh_link as Z
 from airship.io.samplelog import SampleLog, open_log
@@ -17,7 +15,8 @@ from sitl.plant import Plant
 from sitl.scenarios import get_scenario
 from sitl.truth import SitlTruth
 
-from telemetry_rig import ENV, ROOT, wait_until
+from test_input_hygiene import run
+from telemetry_rig import wait_until
 
 
 def _plant():
@@ -89,19 +88,14 @@ def test_open_log_names_the_file_it_cannot_write(tmp_path):
         raise AssertionError("an unwritable log was taken")
 
 
-def _cli(module: str, *args):
-    return subprocess.run([sys.executable, "-m", module, *args], capture_output=True,
-                          text=True, timeout=120, cwd=ROOT, env=ENV)
-
-
 def test_the_processes_refuse_a_log_they_cannot_keep(tmp_path):
     for module in ("autopilot", "sitl"):
-        r = _cli(module, "--telemetry", "off", "--telemetry-log", str(tmp_path / "t.jsonl"))
+        r = run(module, "--telemetry", "off", "--telemetry-log", str(tmp_path / "t.jsonl"))
         assert r.returncode == 2, (module, r.stderr)
         assert "--telemetry-log needs --telemetry on" in r.stderr, r.stderr
         assert "Traceback" not in r.stderr
     bad = tmp_path / "missing" / "t.jsonl"
-    r = _cli("sitl", "--instance", str(free_instance()), "--duration", "1",
+    r = run("sitl", "--instance", str(free_instance()), "--duration", "1",
              "--telemetry-log", str(bad))
     assert r.returncode == 2, r.stderr
     assert f"cannot write the telemetry log {bad}" in r.stderr, r.stderr

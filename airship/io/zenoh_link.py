@@ -273,6 +273,22 @@ def open_session(listen=(), connect=(), config_file: str | None = None,
                              f"{connect}): {text.split(' at /')[0]}") from None
 
 
+def publisher_session(endpoint: str, config_file: str | None = None, log_path=None):
+    """``(session, log)`` for a process's publisher: a session listening on ``endpoint``
+    (:func:`open_session`) and the onboard log on ``log_path``
+    (:func:`airship.io.samplelog.open_log`; None for none). ValueError naming the log's file
+    when it cannot be written; the log is closed again when the session cannot be opened."""
+    from airship.io.samplelog import open_log
+
+    log = open_log(log_path)
+    try:
+        return open_session(listen=[endpoint], config_file=config_file), log
+    except Exception:
+        if log is not None:
+            log.close()
+        raise
+
+
 def wait_for_peers(session, n: int = 1, timeout: float = 10.0) -> bool:
     """Wait until ``session`` is connected to at least ``n`` other peers or routers."""
     deadline = time.monotonic() + timeout
